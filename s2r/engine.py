@@ -1,0 +1,67 @@
+"""The physics engine seam: N simulations of one model behind a small interface.
+
+`CpuMujocoEngine` wraps `mujoco.batch.Batch` (multi-threaded C MuJoCo, GIL released). A GPU
+engine (MuJoCo Warp) would implement the same five members; nothing above this file touches
+MuJoCo's batch API.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+
+class EngineError(RuntimeError):
+    """A simulation became unstable (NaN, divergence) or the engine failed."""
+
+
+class CpuMujocoEngine:
+    """N environments of one MjModel on CPU MuJoCo threads."""
+
+    def __init__(self, model: mujoco.MjModel, nenv: int, nthread: int = 2):
+        self.model = model
+        self.nenv = nenv
+        self.batch = mujoco.batch.Batch(model, nenv, nthread)
+        # state views (writes are the next step's state)
+        self.qpos = self.batch.bind("qpos")
+        self.qvel = self.batch.bind("qvel")
+        self.ctrl = self.batch.bind("ctrl")
+        # derived outputs, refreshed after each call
+        self.sensordata = self.batch.bind("sensordata")
+        self.actuator_force = self.batch.bind("actuator_force")
+
+    def step(self, nstep: int, ids: np.ndarray | None = None) -> None:
+        """Advance the (selected) environments by nstep physics steps."""
+        try:
+            self.batch.step(ids, nstep)
+        except mujoco.batch.SimulationError as e:
+            raise EngineError(str(e)) from e
+
+    def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Reset the given environments to (qpos, qvel), clearing warm-starts, then forward."""
+        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
+        self.qpos[ids] = qpos
+        self.qvel[ids] = qvel
+        self.batch.forward(ids)
+
+    def per_env(self, field: str) -> np.ndarray:
+        """A live (nenv, ...) array of a model field that may differ per environment."""
+        return self.batch.expand(field)
+
+    def set_const(self, ids: np.ndarray | None = None) -> None:
+        """Recompute derived model constants after writing per-env masses or inertias."""
+        self.batch.set_const(ids)
+
+    def get_model(self, env: int) -> mujoco.MjModel:
+        return self.batch.get_model(env)
+
+    def get_data(self, env: int) -> mujoco.MjData:
+        return self.batch.get_data(env)
+
+
+def make_engine(kind: str, model: mujoco.MjModel, nenv: int, nthread: int = 2):
+    """The engine by name; 'cpu' is C MuJoCo (the only one on a machine without a GPU)."""
+    if kind == "cpu":
+        return CpuMujocoEngine(model, nenv, nthread)
+    raise ValueError(f"unknown engine {kind!r}; available: cpu")
