@@ -1,0 +1,94 @@
+"""The `s2r` command line. Each command imports its stage of the pipeline lazily."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import click
+
+from s2r import __version__
+
+
+def _threads() -> None:
+    """numpy's BLAS threads fight MuJoCo's for the cores (SPEC §9)."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="s2r")
+def main() -> None:
+    """s2r: train stage-wise acrobatic skills in MuJoCo and deploy them on a Unitree Go1.
+
+    Pipeline: train-teacher -> distill -> export onnx -> deploy -> compare.
+    """
+    _threads()
+
+
+@main.command()
+@click.option("--task", "only", default=None, help="Show one task only.")
+def tasks(only: str | None) -> None:
+    """List the stage-wise tasks: robot, stages, transitions, rewards, costs and thresholds."""
+    from s2r.tasks import TASK_NAMES, get_task
+
+    for name in [only] if only else TASK_NAMES:
+        t = get_task(name)
+        click.echo(f"{t.name}  (robot {t.robot}, {t.episode_s:g} s episodes, command {t.command})")
+        click.echo(f"  {t.description}")
+        click.echo(f"  stages: {' -> '.join(t.stages)}")
+        for tr in t.transitions:
+            click.echo(f"    {tr.src} -> {tr.dst}: {tr.when.text}")
+        click.echo(f"  fail: {t.fail.text}")
+        click.echo(f"  success: {t.success.text}")
+        click.echo("  rewards (preference):")
+        for r in t.rewards:
+            click.echo(f"    {r.name} ({r.preference:g})")
+            for st in t.stages:
+                if st in r.per_stage:
+                    click.echo(f"      {st:>10}: {r.per_stage[st].text}")
+        click.echo("  costs (threshold d; a stage without a formula outputs d):")
+        for c in t.costs:
+            click.echo(f"    {c.name} (d={c.threshold:g})")
+            for st in t.stages:
+                text = c.per_stage[st].text if st in c.per_stage else f"= d ({c.threshold:g})"
+                click.echo(f"      {st:>10}: {text}")
+        click.echo("")
+
+
+@main.group()
+def bench() -> None:
+    """Benchmarks, printed as one JSON object."""
+
+
+@bench.command("sim")
+@click.option("--task", default="go1-backflip", show_default=True)
+@click.option("--envs", default=1024, show_default=True, help="Environments in the batch.")
+@click.option("--seconds", default=20.0, show_default=True, help="Total measuring time.")
+@click.option("--threads", default=2, show_default=True, help="MuJoCo batch threads.")
+@click.option(
+    "--contact",
+    default="fast",
+    show_default=True,
+    type=click.Choice(["fast", "menagerie"]),
+    help="Contact model preset.",
+)
+@click.option(
+    "--randomization",
+    default="off",
+    show_default=True,
+    help="Randomization preset (wtw, off, wide) or JSON file.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print JSON only.")
+def bench_sim_cmd(task, envs, seconds, threads, contact, randomization, as_json) -> None:
+    """Env control steps/s against raw MuJoCo stepping the same model on the same threads."""
+    from randomization.config import load_randomization
+    from s2r.bench import bench_sim
+
+    res = bench_sim(task, envs, seconds, threads, load_randomization(randomization), contact)
+    res["randomization"] = randomization
+    click.echo(json.dumps(res) if as_json else json.dumps(res, indent=2))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
