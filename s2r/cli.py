@@ -90,5 +90,10 @@ def bench_sim_cmd(task, envs, seconds, threads, contact, randomization, as_json)
     click.echo(json.dumps(res) if as_json else json.dumps(res, indent=2))
 
 
+from teacher.cli import eval_cmd, train_teacher_cmd  # noqa: E402
+
+main.add_command(train_teacher_cmd)
+main.add_command(eval_cmd)
+
 if __name__ == "__main__":  # pragma: no cover
     main()

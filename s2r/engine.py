@@ -30,6 +30,18 @@ class CpuMujocoEngine:
         # derived outputs, refreshed after each call
         self.sensordata = self.batch.bind("sensordata")
         self.actuator_force = self.batch.bind("actuator_force")
+        self._warn_seen = self._bad_state_warnings()
+
+    def _bad_state_warnings(self) -> np.ndarray:
+        # mjWARN_BADQPOS, BADQVEL, BADQACC counters per simulation
+        return self.batch.warning[:, 3:6, 1].copy()
+
+    def diverged(self) -> np.ndarray:
+        """(nenv,) bool: envs whose state MuJoCo found unstable and reset since the last call."""
+        now = self._bad_state_warnings()
+        out = (now != self._warn_seen).any(axis=1)
+        self._warn_seen = now
+        return out
 
     def step(self, nstep: int, ids: np.ndarray | None = None) -> None:
         """Advance the (selected) environments by nstep physics steps."""

@@ -329,6 +329,13 @@ class StageEnv:
         rewards = evaluate_stagewise(task.rewards, self.stage, s, task.stages, lambda t: 0.0)
         costs = evaluate_stagewise(task.costs, self.stage, s, task.stages, lambda t: t.threshold)
         failed = task.fail(s) > 0
+        # a diverged simulation (MuJoCo reset it after a bad qpos/qvel/qacc) ends its episode
+        # with neutral rewards and costs: the state it reports is not a consequence of physics
+        diverged = self.engine.diverged()
+        if diverged.any():
+            rewards[diverged] = 0.0
+            costs[diverged] = [c.threshold for c in task.costs]
+            failed |= diverged
         prev_stage = self.stage.copy()
         self._advance(s)
         advanced = self.stage != prev_stage

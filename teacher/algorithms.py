@@ -1,0 +1,264 @@
+"""CoMOPPO and its baselines (PPO on a weighted sum, P3O) on multi-reward, multi-cost rollouts.
+
+All three share the rollout storage, the per-(stage, reward term) reward normalization, the
+multi-head critics and GAE per head; they differ only in how the actor's loss is formed
+(SPEC §3):
+- comoppo: A = A_R/Std[A_R] - eta * sum_j A_Cj/Std[A_Cj] * 1[J_Cj > d_j/(1-gamma)]
+- ppo: one advantage of the weighted sum sum_i w_i r_i - sum_j b_j c_j (weights recorded)
+- p3o: clipped reward surrogate + kappa * sum_j ReLU(clipped cost surrogate + (1-g)J_Cj - d_j)
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from teacher.modules import MLPActor, MultiHeadCritic
+
+ALGOS = ("comoppo", "ppo", "p3o")
+
+
+@dataclass
+class AlgoConfig:
+    """Hyper-parameters. Released CoMOPPO values in comments where this default differs."""
+
+    algo: str = "comoppo"
+    gamma: float = 0.99
+    lam: float = 0.97
+    clip: float = 0.2  # released 0.03
+    target_kl: float = 0.01  # released 0.002 (adaptive lr x/÷1.5 around it)
+    actor_lr: float = 3e-4  # released 3e-5
+    critic_lr: float = 1e-3  # released 3e-4
+    lr_min: float = 1e-5
+    lr_max: float = 3e-3
+    epochs: int = 4  # released: 20 actor + 20 critic full-batch iterations
+    minibatches: int = 4
+    eta: float = 1.0  # constraint ratio (released code: 10)
+    kappa: float = 10.0  # P3O penalty
+    init_std: float = 1.0
+    hidden: tuple[int, ...] = (256, 128, 64)
+    max_grad_norm: float = 1.0
+    stage_credit: bool = True  # a stage change credits r/(1-gamma); a fail charges c/(1-gamma)
+    ppo_cost_weight: float = 0.1  # ppo: b_j = ppo_cost_weight / d_j
+
+    @classmethod
+    def released(cls, algo: str = "comoppo") -> AlgoConfig:
+        """The released code's values (SPEC §3), for 1000 envs x 10 steps on a GPU."""
+        return cls(algo=algo, clip=0.03, target_kl=0.002, actor_lr=3e-5, critic_lr=3e-4,
+                   epochs=20, minibatches=1, eta=10.0)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class StageRewardNormalizer:
+    """Running mean/std of each raw reward term, kept per stage (nstage, nrew)."""
+
+    def __init__(self, nstage: int, nrew: int):
+        self.mean = np.zeros((nstage, nrew))
+        self.var = np.ones((nstage, nrew))
+        self.count = np.full((nstage, 1), 1e-4)
+
+    def update(self, stage: np.ndarray, r: np.ndarray) -> None:
+        for s in np.unique(stage):  # a loop over stages, not envs
+            x = r[stage == s]
+            b = len(x)
+            bm, bv = x.mean(0), x.var(0)
+            tot = self.count[s] + b
+            d = bm - self.mean[s]
+            self.mean[s] += d * b / tot
+            self.var[s] = (self.var[s] * self.count[s] + bv * b + d**2 * self.count[s] * b
+                           / tot) / tot
+            self.count[s] = tot
+
+    def __call__(self, stage: np.ndarray, r: np.ndarray) -> np.ndarray:
+        return (r - self.mean[stage]) / np.sqrt(self.var[stage] + 1e-8)
+
+    def state_dict(self) -> dict:
+        return {"mean": self.mean, "var": self.var, "count": self.count}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.mean, self.var, self.count = (np.asarray(d[k]) for k in ("mean", "var", "count"))
+
+
+class Rollout:
+    """T x N storage of one batch of experience."""
+
+    def __init__(self, T: int, N: int, obs_dim: int, act_dim: int, nrew: int, ncost: int):
+        z = torch.zeros
+        self.obs = z(T, N, obs_dim)
+        self.actions = z(T, N, act_dim)
+        self.logp = z(T, N)
+        self.rewards = z(T, N, nrew)  # normalized
+        self.costs = z(T, N, ncost)  # raw
+        self.v_r = z(T + 1, N, nrew)
+        self.v_c = z(T + 1, N, ncost)
+        self.done = z(T, N)  # episode ended (fail or timeout)
+        self.cut_r = z(T, N)  # reward bootstrap cut (stage change, fail)
+        self.cut_c = z(T, N)  # cost bootstrap cut (fail)
+        self.boot_r = z(T, N, nrew)  # value added at a cut or timeout
+        self.boot_c = z(T, N, ncost)
+        self.T, self.N = T, N
+
+
+def gae(rew: torch.Tensor, values: torch.Tensor, cut: torch.Tensor, boot: torch.Tensor,
+        gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """GAE per head. At a cut the next value is `boot` instead of V(s'); traces stop there."""
+    T = rew.shape[0]
+    adv = torch.zeros_like(values[0])
+    advs = torch.zeros_like(rew)
+    for t in reversed(range(T)):
+        c = cut[t].unsqueeze(-1)
+        next_v = (1 - c) * values[t + 1] + boot[t]
+        delta = rew[t] + gamma * next_v - values[t]
+        adv = delta + gamma * lam * (1 - c) * adv
+        advs[t] = adv
+    return advs, advs + values[:-1]
+
+
+def _std(x: torch.Tensor) -> torch.Tensor:
+    return (x - x.mean()) / (x.std() + 1e-8)
+
+
+class MultiObjectivePPO:
+    """The shared learner; `algo` picks how advantages enter the actor loss."""
+
+    def __init__(self, cfg: AlgoConfig, obs_dim: int, act_dim: int, nstage: int,
+                 preferences: np.ndarray, thresholds: np.ndarray):
+        if cfg.algo not in ALGOS:
+            raise ValueError(f"unknown algorithm {cfg.algo!r}; choose from {ALGOS}")
+        self.cfg = cfg
+        self.nrew, self.ncost = len(preferences), len(thresholds)
+        self.pref = torch.as_tensor(preferences, dtype=torch.float32)
+        self.d = torch.as_tensor(thresholds, dtype=torch.float32)
+        self.actor = MLPActor(obs_dim, act_dim, cfg.hidden, cfg.init_std)
+        # one critic network, one value head per reward term and per cost term
+        self.critic = MultiHeadCritic(obs_dim, self.nrew + self.ncost, cfg.hidden)
+        self.opt_actor = torch.optim.Adam([p for p in self.actor.parameters() if p.requires_grad],
+                                          lr=cfg.actor_lr)
+        self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.rew_norm = StageRewardNormalizer(nstage, self.nrew)
+        self.actor_lr = cfg.actor_lr
+        # ppo baseline weights: recorded in the config and logs
+        self.ppo_cost_w = cfg.ppo_cost_weight / self.d
+
+    # ------------------------------------------------------------------ acting
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
+                                              torch.Tensor]:
+        dist = self.actor.distribution(obs)
+        a = dist.sample()
+        v_r, v_c = self.values(obs)
+        return a, dist.log_prob(a).sum(-1), v_r, v_c
+
+    @torch.no_grad()
+    def values(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        v = self.critic(obs)
+        return v[:, : self.nrew], v[:, self.nrew :]
+
+    def update_normalizers(self, obs: torch.Tensor) -> None:
+        self.actor.normalizer.update(obs)
+        self.critic.normalizer.update(obs)
+
+    # ------------------------------------------------------------------ update
+    def update(self, ro: Rollout) -> dict[str, float]:
+        cfg = self.cfg
+        adv_r, ret_r = gae(ro.rewards, ro.v_r, ro.cut_r, ro.boot_r, cfg.gamma, cfg.lam)
+        adv_c, ret_c = gae(ro.costs, ro.v_c, ro.cut_c, ro.boot_c, cfg.gamma, cfg.lam)
+        # J_C: batch mean of the cost lambda-return, against d / (1 - gamma)
+        j_c = ret_c.reshape(-1, self.ncost).mean(0)
+        limit = self.d / (1 - cfg.gamma)
+        violated = (j_c > limit).float()
+        flat = lambda x: x.reshape(ro.T * ro.N, *x.shape[2:])  # noqa: E731
+        obs, act, logp_old = flat(ro.obs), flat(ro.actions), flat(ro.logp)
+        adv_r, adv_c, ret_r, ret_c = flat(adv_r), flat(adv_c), flat(ret_r), flat(ret_c)
+        if cfg.algo == "comoppo":
+            a_r = (self.pref * (adv_r - adv_r.mean(0))).sum(-1)
+            adv = _std(a_r)
+            for j in range(self.ncost):
+                if violated[j] > 0:
+                    adv = adv - cfg.eta * _std(adv_c[:, j])
+            adv = _std(adv)
+        elif cfg.algo == "ppo":
+            adv = _std((self.pref * adv_r).sum(-1) - (self.ppo_cost_w * adv_c).sum(-1))
+        else:  # p3o
+            adv = _std((self.pref * adv_r).sum(-1))
+            adv_cn = adv_c - adv_c.mean(0)
+        n = obs.shape[0]
+        mb = n // cfg.minibatches
+        kl_mean = 0.0
+        stats = {"actor_loss": 0.0, "critic_loss": 0.0, "kl": 0.0, "epochs_run": 0}
+        stop = False
+        for _epoch in range(cfg.epochs):
+            perm = torch.randperm(n)
+            for k in range(cfg.minibatches):
+                idx = perm[k * mb:(k + 1) * mb]
+                dist = self.actor.distribution(obs[idx])
+                logp = dist.log_prob(act[idx]).sum(-1)
+                ratio = torch.exp(logp - logp_old[idx])
+                clipped = torch.clamp(ratio, 1 - cfg.clip, 1 + cfg.clip)
+                a = adv[idx]
+                loss = -torch.min(ratio * a, clipped * a).mean()
+                if cfg.algo == "p3o":
+                    for j in range(self.ncost):
+                        ac = adv_cn[idx, j]
+                        surr_c = torch.max(ratio * ac, clipped * ac).mean()
+                        gap = (1 - cfg.gamma) * (surr_c + j_c[j]) - self.d[j]
+                        loss = loss + cfg.kappa * torch.relu(gap)
+                self.opt_actor.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.max_grad_norm)
+                self.opt_actor.step()
+                # critics: MSE to the lambda-returns of every head
+                v = self.critic(obs[idx])
+                v_loss = ((v[:, : self.nrew] - ret_r[idx]) ** 2).mean() + (
+                    (v[:, self.nrew :] - ret_c[idx]) ** 2).mean()
+                self.opt_critic.zero_grad()
+                v_loss.backward()
+                torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
+                self.opt_critic.step()
+                stats["actor_loss"] += float(loss.detach())
+                stats["critic_loss"] += float(v_loss.detach())
+            # KL-based step control: adaptive lr, early stop past 2x the target
+            with torch.no_grad():
+                kl_mean = float((logp_old - self.actor.distribution(obs).log_prob(act).sum(-1))
+                                .mean())
+            stats["epochs_run"] += 1
+            if kl_mean > 2 * cfg.target_kl:
+                stop = True
+            if stop:
+                break
+        if kl_mean > cfg.target_kl * 2:
+            self.actor_lr = max(cfg.lr_min, self.actor_lr / 1.5)
+        elif kl_mean < cfg.target_kl / 2:
+            self.actor_lr = min(cfg.lr_max, self.actor_lr * 1.5)
+        for g in self.opt_actor.param_groups:
+            g["lr"] = self.actor_lr
+        nb = max(1, stats["epochs_run"] * cfg.minibatches)
+        stats["actor_loss"] /= nb
+        stats["critic_loss"] /= nb
+        stats["kl"] = kl_mean
+        stats["actor_lr"] = self.actor_lr
+        for j in range(self.ncost):
+            stats[f"J_C{j}"] = float(j_c[j] * (1 - cfg.gamma))  # per-step units, vs d
+            stats[f"violated{j}"] = float(violated[j])
+        return stats
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+            "opt_actor": self.opt_actor.state_dict(),
+            "opt_critic": self.opt_critic.state_dict(), "rew_norm": self.rew_norm.state_dict(),
+            "actor_lr": self.actor_lr,
+        }
+
+    def load_state_dict(self, d: dict) -> None:
+        self.actor.load_state_dict(d["actor"])
+        self.critic.load_state_dict(d["critic"])
+        self.opt_actor.load_state_dict(d["opt_actor"])
+        self.opt_critic.load_state_dict(d["opt_critic"])
+        self.rew_norm.load_state_dict(d["rew_norm"])
+        self.actor_lr = d["actor_lr"]

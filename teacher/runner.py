@@ -1,0 +1,239 @@
+"""The teacher training loop: collect, update, log (CSV + TensorBoard), checkpoint, resume."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from randomization.config import RandomizationConfig
+from s2r.env import EnvConfig, StageEnv
+from teacher.algorithms import AlgoConfig, MultiObjectivePPO, Rollout
+from teacher.checkpoint import CheckpointError, atomic_write_bytes, load_checkpoint, save_checkpoint
+
+
+class EpisodeLog:
+    """Accumulates finished episodes between log lines."""
+
+    def __init__(self, nstage: int, ncost: int):
+        self.nstage, self.ncost = nstage, ncost
+        self.clear()
+
+    def clear(self) -> None:
+        self.frac, self.success, self.costs, self.ret, self.n = [], [], [], [], 0
+
+    def add(self, ep: dict) -> None:
+        self.frac.append(ep["stage_fraction"])
+        self.success.append(ep["success"])
+        self.costs.append(ep["mean_costs"])
+        self.ret.append(ep["returns"])
+        self.n += len(ep["success"])
+
+    def summary(self) -> dict[str, float] | None:
+        if self.n == 0:
+            return None
+        frac = np.concatenate(self.frac).mean(0)
+        out = {"episodes": self.n, "success_rate": float(np.concatenate(self.success).mean())}
+        out.update({f"stage{i}": float(f) for i, f in enumerate(frac)})
+        c = np.concatenate(self.costs).mean(0)
+        out.update({f"ep_cost{j}": float(v) for j, v in enumerate(c)})
+        r = np.concatenate(self.ret).mean(0)
+        out.update({f"ep_return{i}": float(v) for i, v in enumerate(r)})
+        return out
+
+
+class CsvLog:
+    """Append-only CSV, flushed every row; on resume rows past the checkpoint are dropped."""
+
+    def __init__(self, path: Path, resume_step: int | None):
+        self.path = path
+        self.fields: list[str] | None = None
+        if resume_step is not None and path.exists():
+            with open(path, newline="") as f:
+                rows = [r for r in csv.DictReader(f)]
+            keep = [r for r in rows if r.get("step") and int(float(r["step"])) <= resume_step]
+            if rows:
+                self.fields = list(rows[0].keys())
+                buf = ",".join(self.fields) + "\n" + "".join(
+                    ",".join(r[k] for k in self.fields) + "\n" for r in keep)
+                atomic_write_bytes(path, buf.encode())
+        elif path.exists():
+            path.unlink()
+        self.f = open(path, "a", newline="")
+
+    def write(self, row: dict) -> None:
+        if self.fields is None:
+            self.fields = list(row.keys())
+            self.f.write(",".join(self.fields) + "\n")
+        self.f.write(",".join(_fmt(row.get(k, "")) for k in self.fields) + "\n")
+        self.f.flush()
+
+    def close(self) -> None:
+        self.f.close()
+
+
+def _fmt(v) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+def train_teacher(out: str | os.PathLike, env_cfg: EnvConfig, algo_cfg: AlgoConfig,
+                  rand: RandomizationConfig, total_steps: int, rollout_steps: int = 24,
+                  checkpoint_every_s: float = 120.0, resume: bool = False,
+                  torch_threads: int = 2, progress: bool = True,
+                  stop_after_s: float | None = None) -> dict:
+    """Train a teacher into `out`; with resume=True continue from out/checkpoint.pt."""
+    torch.set_num_threads(torch_threads)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    state = None
+    if resume:
+        state = load_checkpoint(out / "checkpoint.pt", kind="teacher")
+        env_cfg = EnvConfig(**state["env"])
+        algo_cfg = AlgoConfig(**{**state["algo_cfg"], "hidden": tuple(state["algo_cfg"]["hidden"])})
+        rand = RandomizationConfig.from_dict(state["randomization"])
+        total_steps = max(total_steps, state["step"])
+    env = StageEnv(env_cfg, rand)
+    task = env.task
+    pref = np.array([r.preference for r in task.rewards])
+    thr = np.array([c.threshold for c in task.costs])
+    learner = MultiObjectivePPO(algo_cfg, env.teacher_obs_dim, env.J, len(task.stages), pref,
+                                thr)
+    step, update = 0, 0
+    if state is not None:
+        learner.load_state_dict(state["learner"])
+        step, update = state["step"], state["update"]
+        torch.set_rng_state(state["torch_rng"])
+        env.rng.bit_generator.state = state["env_rng"]
+    else:
+        torch.manual_seed(env_cfg.seed)
+    meta = {"task": task.name, "robot": task.robot, "algo": algo_cfg.algo,
+            "env": asdict(env_cfg), "algo_cfg": algo_cfg.to_dict(),
+            "randomization": rand.to_dict(), "stages": list(task.stages),
+            "rewards": [r.name for r in task.rewards], "costs": [c.name for c in task.costs],
+            "thresholds": thr.tolist(), "preferences": pref.tolist(),
+            "ppo_cost_weights": learner.ppo_cost_w.tolist(),
+            "obs_layout": env.obs_layout("teacher")}
+    atomic_write_bytes(out / "config.json", json.dumps(meta, indent=1).encode())
+    log = CsvLog(out / "train.csv", step if state is not None else None)
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+        tb = SummaryWriter(str(out / "tb"), purge_step=update if state is not None else None)
+    except Exception:  # tensorboard missing: CSV still has everything
+        tb = None
+    N, T = env.n, rollout_steps
+    ro = Rollout(T, N, env.teacher_obs_dim, env.J, learner.nrew, learner.ncost)
+    eplog = EpisodeLog(len(task.stages), learner.ncost)
+    gamma = algo_cfg.gamma
+    obs = torch.from_numpy(env.reset_all()["teacher"])
+    t_start = time.time()
+    last_ckpt = time.time()
+    bar = tqdm(total=total_steps, initial=step, unit="step", unit_scale=True,
+               disable=not progress, dynamic_ncols=True)
+
+    def save(path: Path) -> None:
+        save_checkpoint(path, {
+            "kind": "teacher", "arch": "mlp", "task": task.name, "robot": task.robot,
+            "obs_kind": "teacher", "obs_dim": env.teacher_obs_dim, "act_dim": env.J,
+            "hidden": list(algo_cfg.hidden), "frame_dim": env.frame_dim,
+            "actor": learner.actor.state_dict(), "env": asdict(env_cfg),
+            "algo_cfg": algo_cfg.to_dict(), "randomization": rand.to_dict(),
+            "learner": learner.state_dict(), "step": step, "update": update,
+            "torch_rng": torch.get_rng_state(), "env_rng": env.rng.bit_generator.state,
+            "obs_layout": env.obs_layout("teacher"),
+        })
+
+    sim_time = 0.0
+    try:
+        while step < total_steps:
+            t0 = time.time()
+            for t in range(T):
+                learner.update_normalizers(obs)
+                a, logp, v_r, v_c = learner.act(obs)
+                ts = time.time()
+                nobs, rew, cost, done, info = env.step(a.numpy())
+                sim_time += time.time() - ts
+                stage = info["stage"]
+                learner.rew_norm.update(stage, rew)
+                rn = learner.rew_norm(stage, rew)
+                ro.obs[t], ro.actions[t], ro.logp[t] = obs, a, logp
+                ro.v_r[t], ro.v_c[t] = v_r, v_c
+                ro.costs[t] = torch.from_numpy(cost).float()
+                # cuts: a stage change or fail ends the reward trace, a fail the cost trace;
+                # the step is then credited r/(1-gamma) (c/(1-gamma)): boot = that / (1-gamma)
+                failed, done_f = info["failed"], done.astype(np.float32)
+                cut_r = failed | info["stage_advanced"] if algo_cfg.stage_credit else failed
+                boot_r = np.zeros_like(rn)
+                boot_c = np.zeros_like(cost)
+                if algo_cfg.stage_credit:
+                    boot_r[cut_r] = rn[cut_r] / (1 - gamma)
+                    boot_c[failed] = cost[failed] / (1 - gamma)
+                if info["timeout"].any():  # bootstrap time-outs from the terminal state
+                    sel = info["timeout"][np.flatnonzero(done)]
+                    tv_r, tv_c = learner.values(
+                        torch.from_numpy(info["terminal_obs"]["teacher"][sel]))
+                    ids = np.flatnonzero(info["timeout"])
+                    boot_r[ids] += tv_r.numpy()
+                    boot_c[ids] += tv_c.numpy()
+                ro.rewards[t] = torch.from_numpy(rn).float()
+                ro.cut_r[t] = torch.from_numpy((cut_r | done).astype(np.float32))
+                ro.cut_c[t] = torch.from_numpy(done_f)
+                ro.boot_r[t] = torch.from_numpy(boot_r).float()
+                ro.boot_c[t] = torch.from_numpy(boot_c).float()
+                ro.done[t] = torch.from_numpy(done_f)
+                if "episodes" in info:
+                    eplog.add(info["episodes"])
+                obs = torch.from_numpy(nobs["teacher"])
+            ro.v_r[T], ro.v_c[T] = learner.values(obs)
+            t1 = time.time()
+            stats = learner.update(ro)
+            t2 = time.time()
+            step += N * T
+            update += 1
+            row = {"step": step, "update": update, "wall_s": round(time.time() - t_start, 2),
+                   "steps_per_s": N * T / (t2 - t0), "collect_s": t1 - t0, "update_s": t2 - t1}
+            row.update(stats)
+            summ = eplog.summary()
+            if summ is not None:
+                row.update(summ)
+            eplog.clear()
+            log.write(row)
+            if tb is not None:
+                for k, v in row.items():
+                    if isinstance(v, (int, float)) and k not in ("step", "update"):
+                        tb.add_scalar(k, v, step)
+            bar.update(N * T)
+            post = {"sps": f"{row['steps_per_s']:.0f}"}
+            if summ is not None:
+                post["succ"] = f"{summ['success_rate']:.2f}"
+                post["stages"] = "/".join(f"{summ[f'stage{i}']:.2f}"
+                                          for i in range(len(task.stages)))
+            post["Jc"] = "/".join(f"{stats[f'J_C{j}']:.3f}" for j in range(learner.ncost))
+            bar.set_postfix(post)
+            if time.time() - last_ckpt > checkpoint_every_s:
+                save(out / "checkpoint.pt")
+                last_ckpt = time.time()
+            if stop_after_s is not None and time.time() - t_start > stop_after_s:
+                break
+    finally:
+        bar.close()
+        log.close()
+        if tb is not None:
+            tb.close()
+    save(out / "checkpoint.pt")
+    return {"step": step, "update": update, "wall_s": time.time() - t_start,
+            "sim_s": sim_time}
+
+
+def check_resumable(out: str | os.PathLike) -> None:
+    """Raise CheckpointError unless out/checkpoint.pt is a loadable teacher checkpoint."""
+    load_checkpoint(Path(out) / "checkpoint.pt", kind="teacher")
+
+
+__all__ = ["train_teacher", "check_resumable", "CheckpointError"]
