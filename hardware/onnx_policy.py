@@ -10,6 +10,7 @@ between two of them); `act_batch` runs any batch through a plain `run`.
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -68,7 +69,10 @@ def read_contract(model: onnx.ModelProto, path: str | os.PathLike = "policy") ->
 
 
 def _dims(vi: onnx.ValueInfoProto) -> list[int | str]:
-    return [d.dim_value if d.HasField("dim_value") else d.dim_param for d in vi.type.tensor_type.shape.dim]
+    return [
+        d.dim_value if d.HasField("dim_value") else d.dim_param
+        for d in vi.type.tensor_type.shape.dim
+    ]
 
 
 def check_graph(model: onnx.ModelProto, c: PolicyContract, path: str | os.PathLike) -> None:
@@ -129,7 +133,9 @@ class OnnxPolicy:
         hshape = (1, 1, int(c.recurrent_state[-1])) if self.recurrent else (0,)
         self._h = [np.zeros(hshape, np.float32), np.zeros(hshape, np.float32)]
         self._hb: np.ndarray | None = None
-        self._cur = 0
+        self._cur, self._flip = 0, int(self.recurrent)
+        self._obs_shape, self._obs1, self._act1 = (self.obs_dim,), self._obs[0], self._act[0]
+        self._zeros = np.zeros(self.obs_dim, np.float32)
         self._bind()
         self._dry_run()
         self.reset()
@@ -141,20 +147,23 @@ class OnnxPolicy:
         for k in (0, 1) if self.recurrent else (0,):
             b = self._sess.io_binding()
             b.bind_cpu_input(OBS, self._obs)
-            b.bind_output(ACTION, "cpu", 0, np.float32, list(self._act.shape), self._act.ctypes.data)
+            b.bind_output(
+                ACTION, "cpu", 0, np.float32, list(self._act.shape), self._act.ctypes.data
+            )
             if self.recurrent:
                 src, dst = self._h[k], self._h[1 - k]
                 b.bind_cpu_input(H_IN, src)
                 b.bind_output(H_OUT, "cpu", 0, np.float32, list(dst.shape), dst.ctypes.data)
             self._bindings.append(b)
         self._run_opts = ort.RunOptions()
-        # the C-level call skips the Python wrapper's graph-capture checks (~70 us here)
+        # the C-level call skips the Python wrapper's per-run graph-capture checks, which cost
+        # more than the network here (about 70 us); the public method is the fallback
         c_run = getattr(getattr(self._sess, "_sess", None), "run_with_iobinding", None)
         c_bind = [getattr(b, "_iobinding", None) for b in self._bindings]
         if c_run is not None and all(x is not None for x in c_bind):
-            self._runs = [lambda x=x: c_run(x, self._run_opts) for x in c_bind]
+            self._run, self._run_args = c_run, c_bind
         else:  # pragma: no cover - another onnxruntime layout
-            self._runs = [lambda b=b: self._sess.run_with_iobinding(b, self._run_opts) for b in self._bindings]
+            self._run, self._run_args = self._sess.run_with_iobinding, self._bindings
 
     def _dry_run(self) -> None:
         """Run zeros once: output shapes must match the contract (and it warms the session)."""
@@ -166,7 +175,7 @@ class OnnxPolicy:
         except Exception as e:
             raise PolicyFileError(f"{self.path}: the graph fails on a batch of 2: {e}") from None
         want = [(2, self.action_dim)] + ([feed[H_IN].shape] if self.recurrent else [])
-        for name, o, w in zip(self._out_names, outs, want):
+        for name, o, w in zip(self._out_names, outs, want, strict=True):
             if tuple(o.shape) != tuple(w):
                 raise ContractError(
                     f"{self.path}: graph output {name!r} has shape {tuple(o.shape)} for a batch "
@@ -188,16 +197,18 @@ class OnnxPolicy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """One control step: obs (obs_dim,) -> action (action_dim,), a fresh array."""
-        x = np.asarray(obs)
-        if x.shape != (self.obs_dim,):
-            raise ValueError(f"obs has shape {x.shape}, this policy takes ({self.obs_dim},)")
-        self._obs[0] = x
-        if not np.isfinite(self._obs).all():
-            raise ValueError(self._nonfinite(self._obs[0]))
-        self._runs[self._cur]()
-        if self.recurrent:
-            self._cur = 1 - self._cur
-        return self._act[0].copy()
+        if obs.__class__ is not np.ndarray:
+            obs = np.asarray(obs)
+        if obs.shape != self._obs_shape:
+            raise ValueError(f"obs has shape {obs.shape}, this policy takes ({self.obs_dim},)")
+        self._obs1[:] = obs
+        # x . 0 is NaN iff some x is NaN or inf (finite x * 0 is 0: no overflow, no false
+        # alarm); ndarray.dot is the cheapest check measured right after an inference
+        if not math.isfinite(self._obs1.dot(self._zeros)):
+            raise ValueError(self._nonfinite(self._obs1))
+        self._run(self._run_args[self._cur], self._run_opts)
+        self._cur ^= self._flip
+        return self._act1.copy()
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """A batch: obs (B, obs_dim) -> actions (B, action_dim); its own recurrent state."""
