@@ -90,6 +90,56 @@ def bench_sim_cmd(task, envs, seconds, threads, contact, randomization, as_json)
     click.echo(json.dumps(res) if as_json else json.dumps(res, indent=2))
 
 
+@bench.command("policy")
+@click.option("--onnx", "onnx_path", required=True, help="Exported policy (.onnx).")
+@click.option(
+    "--checkpoint",
+    default=None,
+    help="The checkpoint it was exported from, for the torch eager comparison (sha-checked).",
+)
+@click.option("--iters", default=10000, show_default=True, help="Timed inferences per side.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON only.")
+def bench_policy_cmd(onnx_path, checkpoint, iters, as_json) -> None:
+    """Batch-1 latency (p50/p99) of the deploy wrapper against torch eager, 1 thread each."""
+    from s2r.contract import ContractError
+    from student.bench import bench_policy
+    from teacher.checkpoint import CheckpointError
+
+    try:
+        res = bench_policy(onnx_path, checkpoint, iters=iters)
+    except (ContractError, CheckpointError) as e:
+        raise click.ClickException(str(e)) from None
+    click.echo(json.dumps(res) if as_json else json.dumps(res, indent=2))
+
+
+@main.group()
+def export() -> None:
+    """Export policies for deployment."""
+
+
+@export.command("onnx")
+@click.option("--checkpoint", required=True, help="Teacher or student checkpoint (or run dir).")
+@click.option("--out", required=True, help="Output file, e.g. exported/go1-backflip.onnx.")
+@click.option("--tol", default=1e-5, show_default=True, help="Max abs error vs torch.")
+def export_onnx_cmd(checkpoint, out, tol) -> None:
+    """ONNX with the normalizer in the graph, dynamic batch and the policy contract."""
+    from s2r.contract import ContractError
+    from student.export import ExportError, export_onnx
+    from teacher.checkpoint import CheckpointError
+
+    try:
+        r = export_onnx(checkpoint, out, tol=tol)
+    except (ExportError, ContractError, CheckpointError) as e:
+        raise click.ClickException(str(e)) from None
+    c = r.contract
+    ios = "obs, h_in -> action, h_out" if c.recurrent_state else "obs -> action"
+    click.echo(f"exported {c.kind} {c.arch} ({c.robot} {c.task}) to {r.path}: {ios}")
+    click.echo(f"  obs {c.obs_dim} (history {c.history}), action {c.action_dim}, opset 17")
+    click.echo(f"  checkpoint sha256 {c.checkpoint_sha256}")
+    checks = ", ".join(f"{k} {v:.3g}" for k, v in r.errors.items())
+    click.echo(f"  max abs error onnxruntime vs torch: {r.max_error:.3g} ({checks}; tol {tol:g})")
+
+
 from teacher.cli import eval_cmd, train_teacher_cmd  # noqa: E402
 
 main.add_command(train_teacher_cmd)
