@@ -140,10 +140,12 @@ def export_onnx_cmd(checkpoint, out, tol) -> None:
     click.echo(f"  max abs error onnxruntime vs torch: {r.max_error:.3g} ({checks}; tol {tol:g})")
 
 
+from student.cli import distill_cmd  # noqa: E402
 from teacher.cli import eval_cmd, train_teacher_cmd  # noqa: E402
 
 main.add_command(train_teacher_cmd)
 main.add_command(eval_cmd)
+main.add_command(distill_cmd)
 
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -35,7 +35,7 @@ class AlgoConfig:
     lr_max: float = 3e-3
     epochs: int = 4  # released: 20 actor + 20 critic full-batch iterations
     minibatches: int = 4
-    eta: float = 1.0  # constraint ratio (released code: 10)
+    eta: float = 10.0  # constraint ratio, as released
     kappa: float = 10.0  # P3O penalty
     init_std: float = 1.0
     hidden: tuple[int, ...] = (256, 128, 64)
@@ -46,8 +46,16 @@ class AlgoConfig:
     @classmethod
     def released(cls, algo: str = "comoppo") -> AlgoConfig:
         """The released code's values (SPEC §3), for 1000 envs x 10 steps on a GPU."""
-        return cls(algo=algo, clip=0.03, target_kl=0.002, actor_lr=3e-5, critic_lr=3e-4,
-                   epochs=20, minibatches=1, eta=10.0)
+        return cls(
+            algo=algo,
+            clip=0.03,
+            target_kl=0.002,
+            actor_lr=3e-5,
+            critic_lr=3e-4,
+            epochs=20,
+            minibatches=1,
+            eta=10.0,
+        )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -69,8 +77,9 @@ class StageRewardNormalizer:
             tot = self.count[s] + b
             d = bm - self.mean[s]
             self.mean[s] += d * b / tot
-            self.var[s] = (self.var[s] * self.count[s] + bv * b + d**2 * self.count[s] * b
-                           / tot) / tot
+            self.var[s] = (
+                self.var[s] * self.count[s] + bv * b + d**2 * self.count[s] * b / tot
+            ) / tot
             self.count[s] = tot
 
     def __call__(self, stage: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -103,8 +112,14 @@ class Rollout:
         self.T, self.N = T, N
 
 
-def gae(rew: torch.Tensor, values: torch.Tensor, cut: torch.Tensor, boot: torch.Tensor,
-        gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
+def gae(
+    rew: torch.Tensor,
+    values: torch.Tensor,
+    cut: torch.Tensor,
+    boot: torch.Tensor,
+    gamma: float,
+    lam: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """GAE per head. At a cut the next value is `boot` instead of V(s'); traces stop there."""
     T = rew.shape[0]
     adv = torch.zeros_like(values[0])
@@ -125,8 +140,15 @@ def _std(x: torch.Tensor) -> torch.Tensor:
 class MultiObjectivePPO:
     """The shared learner; `algo` picks how advantages enter the actor loss."""
 
-    def __init__(self, cfg: AlgoConfig, obs_dim: int, act_dim: int, nstage: int,
-                 preferences: np.ndarray, thresholds: np.ndarray):
+    def __init__(
+        self,
+        cfg: AlgoConfig,
+        obs_dim: int,
+        act_dim: int,
+        nstage: int,
+        preferences: np.ndarray,
+        thresholds: np.ndarray,
+    ):
         if cfg.algo not in ALGOS:
             raise ValueError(f"unknown algorithm {cfg.algo!r}; choose from {ALGOS}")
         self.cfg = cfg
@@ -136,8 +158,9 @@ class MultiObjectivePPO:
         self.actor = MLPActor(obs_dim, act_dim, cfg.hidden, cfg.init_std)
         # one critic network, one value head per reward term and per cost term
         self.critic = MultiHeadCritic(obs_dim, self.nrew + self.ncost, cfg.hidden)
-        self.opt_actor = torch.optim.Adam([p for p in self.actor.parameters() if p.requires_grad],
-                                          lr=cfg.actor_lr)
+        self.opt_actor = torch.optim.Adam(
+            [p for p in self.actor.parameters() if p.requires_grad], lr=cfg.actor_lr
+        )
         self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.rew_norm = StageRewardNormalizer(nstage, self.nrew)
         self.actor_lr = cfg.actor_lr
@@ -146,8 +169,9 @@ class MultiObjectivePPO:
 
     # ------------------------------------------------------------------ acting
     @torch.no_grad()
-    def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
-                                              torch.Tensor]:
+    def act(
+        self, obs: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         dist = self.actor.distribution(obs)
         a = dist.sample()
         v_r, v_c = self.values(obs)
@@ -194,7 +218,7 @@ class MultiObjectivePPO:
         for _epoch in range(cfg.epochs):
             perm = torch.randperm(n)
             for k in range(cfg.minibatches):
-                idx = perm[k * mb:(k + 1) * mb]
+                idx = perm[k * mb : (k + 1) * mb]
                 dist = self.actor.distribution(obs[idx])
                 logp = dist.log_prob(act[idx]).sum(-1)
                 ratio = torch.exp(logp - logp_old[idx])
@@ -214,7 +238,8 @@ class MultiObjectivePPO:
                 # critics: MSE to the lambda-returns of every head
                 v = self.critic(obs[idx])
                 v_loss = ((v[:, : self.nrew] - ret_r[idx]) ** 2).mean() + (
-                    (v[:, self.nrew :] - ret_c[idx]) ** 2).mean()
+                    (v[:, self.nrew :] - ret_c[idx]) ** 2
+                ).mean()
                 self.opt_critic.zero_grad()
                 v_loss.backward()
                 torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
@@ -223,8 +248,9 @@ class MultiObjectivePPO:
                 stats["critic_loss"] += float(v_loss.detach())
             # KL-based step control: adaptive lr, early stop past 2x the target
             with torch.no_grad():
-                kl_mean = float((logp_old - self.actor.distribution(obs).log_prob(act).sum(-1))
-                                .mean())
+                kl_mean = float(
+                    (logp_old - self.actor.distribution(obs).log_prob(act).sum(-1)).mean()
+                )
             stats["epochs_run"] += 1
             if kl_mean > 2 * cfg.target_kl:
                 stop = True
@@ -249,9 +275,11 @@ class MultiObjectivePPO:
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
         return {
-            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
             "opt_actor": self.opt_actor.state_dict(),
-            "opt_critic": self.opt_critic.state_dict(), "rew_norm": self.rew_norm.state_dict(),
+            "opt_critic": self.opt_critic.state_dict(),
+            "rew_norm": self.rew_norm.state_dict(),
             "actor_lr": self.actor_lr,
         }
 

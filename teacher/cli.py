@@ -12,26 +12,66 @@ from teacher.checkpoint import CheckpointError
 
 @click.command("train-teacher")
 @click.option("--task", default="go1-backflip", show_default=True, help="Task (s2r tasks).")
-@click.option("--algo", type=click.Choice(["comoppo", "ppo", "p3o"]), default="comoppo",
-              show_default=True, help="CoMOPPO, or the paper's PPO / P3O baselines.")
+@click.option(
+    "--algo",
+    type=click.Choice(["comoppo", "ppo", "p3o"]),
+    default="comoppo",
+    show_default=True,
+    help="CoMOPPO, or the paper's PPO / P3O baselines.",
+)
 @click.option("--envs", default=1024, show_default=True, help="Parallel environments.")
-@click.option("--steps", default=int(1e8), show_default=True, type=float,
-              help="Total env steps (1e8 is the paper's back-flip budget).")
+@click.option(
+    "--steps",
+    default=int(1e8),
+    show_default=True,
+    type=float,
+    help="Total env steps (1e8 is the paper's back-flip budget).",
+)
 @click.option("--rollout", default=24, show_default=True, help="Steps per env per update.")
 @click.option("--seed", default=0, show_default=True)
-@click.option("--out", type=click.Path(file_okay=False), required=True, help="Run directory.")
-@click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
-              help="Continue a killed run from DIR/checkpoint.pt (optimizer, normalizers, RNG, "
-                   "step count); --out defaults to DIR.")
-@click.option("--randomization", default="wtw", show_default=True,
-              help="Preset (wtw, off, wide) or JSON file.")
-@click.option("--released-hparams", is_flag=True,
-              help="Use the released code's CoMOPPO hyper-parameters (SPEC §3).")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Run directory (required unless --resume).",
+)
+@click.option(
+    "--resume",
+    "resume_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Continue a killed run from DIR/checkpoint.pt (optimizer, normalizers, RNG, "
+    "step count); --out defaults to DIR.",
+)
+@click.option(
+    "--randomization",
+    default="wtw",
+    show_default=True,
+    help="Preset (wtw, off, wide) or JSON file.",
+)
+@click.option(
+    "--released-hparams",
+    is_flag=True,
+    help="Use the released code's CoMOPPO hyper-parameters (SPEC §3).",
+)
 @click.option("--threads", default=2, show_default=True, help="MuJoCo and torch threads.")
 @click.option("--checkpoint-every", default=120.0, show_default=True, help="Seconds.")
 @click.option("--stop-after", default=None, type=float, help="Stop after this many seconds.")
-def train_teacher_cmd(task, algo, envs, steps, rollout, seed, out, resume_dir, randomization,
-                      released_hparams, threads, checkpoint_every, stop_after) -> None:
+def train_teacher_cmd(
+    task,
+    algo,
+    envs,
+    steps,
+    rollout,
+    seed,
+    out,
+    resume_dir,
+    randomization,
+    released_hparams,
+    threads,
+    checkpoint_every,
+    stop_after,
+) -> None:
     """Train a stage-wise teacher with CoMOPPO (or PPO/P3O) on batched MuJoCo envs.
 
     Logs go to OUT/train.csv and OUT/tb (TensorBoard); OUT/checkpoint.pt is written
@@ -42,6 +82,9 @@ def train_teacher_cmd(task, algo, envs, steps, rollout, seed, out, resume_dir, r
     from teacher.algorithms import AlgoConfig
     from teacher.runner import train_teacher
 
+    if out is None and resume_dir is None:
+        raise click.UsageError("give --out DIR for a new run or --resume DIR")
+
     try:
         rand = load_randomization(randomization)
     except RandomizationError as e:
@@ -49,9 +92,18 @@ def train_teacher_cmd(task, algo, envs, steps, rollout, seed, out, resume_dir, r
     acfg = AlgoConfig.released(algo) if released_hparams else AlgoConfig(algo=algo)
     ecfg = EnvConfig(task=task, num_envs=envs, nthread=threads, seed=seed)
     try:
-        res = train_teacher(resume_dir or out, ecfg, acfg, rand, int(steps), rollout,
-                            checkpoint_every, resume=resume_dir is not None,
-                            torch_threads=threads, stop_after_s=stop_after)
+        res = train_teacher(
+            resume_dir or out,
+            ecfg,
+            acfg,
+            rand,
+            int(steps),
+            rollout,
+            checkpoint_every,
+            resume=resume_dir is not None,
+            torch_threads=threads,
+            stop_after_s=stop_after,
+        )
     except CheckpointError as e:
         click.echo(f"error: {e}", err=True)
         sys.exit(2)
@@ -62,26 +114,43 @@ def train_teacher_cmd(task, algo, envs, steps, rollout, seed, out, resume_dir, r
 @click.option("--checkpoint", required=True, type=click.Path(), help="Checkpoint file or dir.")
 @click.option("--episodes", default=100, show_default=True)
 @click.option("--envs", default=None, type=int, help="Parallel envs (default: episodes).")
-@click.option("--randomization", default="wtw", show_default=True,
-              help="Preset (wtw, off, wide) or JSON file.")
+@click.option(
+    "--randomization",
+    default="wtw",
+    show_default=True,
+    help="Preset (wtw, off, wide) or JSON file.",
+)
 @click.option("--seed", default=1, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-@click.option("--out", "out_json", type=click.Path(dir_okay=False), default=None,
-              help="Also write the JSON here.")
-@click.option("--video", type=click.Path(dir_okay=False), default=None,
-              help="Render one episode to MP4 (MUJOCO_GL=osmesa on a machine without GPU).")
-@click.option("--plot", type=click.Path(dir_okay=False), default=None,
-              help="Draw the paper's Fig. 3 for one episode (height, roll/pitch, contacts).")
-def eval_cmd(checkpoint, episodes, envs, randomization, seed, as_json, out_json, video,
-             plot) -> None:
+@click.option(
+    "--out",
+    "out_json",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Also write the JSON here.",
+)
+@click.option(
+    "--video",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Render one episode to MP4 (MUJOCO_GL=osmesa on a machine without GPU).",
+)
+@click.option(
+    "--plot",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Draw the paper's Fig. 3 for one episode (height, roll/pitch, contacts).",
+)
+def eval_cmd(
+    checkpoint, episodes, envs, randomization, seed, as_json, out_json, video, plot
+) -> None:
     """Evaluate a teacher or student: success rate, stage fractions, constraints, returns."""
     from randomization.config import RandomizationError, load_randomization
     from teacher.evaluate import evaluate
 
     try:
         rand = load_randomization(randomization)
-        res = evaluate(checkpoint, episodes, rand, seed=seed, num_envs=envs, video=video,
-                       plot=plot)
+        res = evaluate(checkpoint, episodes, rand, seed=seed, num_envs=envs, video=video, plot=plot)
     except (CheckpointError, RandomizationError) as e:
         click.echo(f"error: {e}", err=True)
         sys.exit(2)

@@ -35,9 +35,15 @@ class PolicyRunner:
             self.h[:, torch.from_numpy(done)] = 0.0
 
 
-def rollout_episodes(ckpt: dict, episodes: int, rand: RandomizationConfig, seed: int = 1,
-                     num_envs: int | None = None, record_env: int | None = 0,
-                     nthread: int = 2) -> tuple[dict, dict | None]:
+def rollout_episodes(
+    ckpt: dict,
+    episodes: int,
+    rand: RandomizationConfig,
+    seed: int = 1,
+    num_envs: int | None = None,
+    record_env: int | None = 0,
+    nthread: int = 2,
+) -> tuple[dict, dict | None]:
     """Run until each env finished one episode; returns (metrics, trace of env record_env)."""
     n = num_envs or episodes
     ecfg = EnvConfig(**{**ckpt["env"], "num_envs": n, "seed": seed, "nthread": nthread})
@@ -46,8 +52,11 @@ def rollout_episodes(ckpt: dict, episodes: int, rand: RandomizationConfig, seed:
     obs = env.reset_all()
     finished = np.zeros(n, dtype=bool)
     results: list[dict] = []
-    trace: dict[str, list] | None = {k: [] for k in ("t", "height", "rot", "stage", "contacts",
-                                                     "qpos")} if record_env is not None else None
+    trace: dict[str, list] | None = (
+        {k: [] for k in ("t", "height", "rot", "stage", "contacts", "qpos")}
+        if record_env is not None
+        else None
+    )
     for _ in range(env.max_steps + 1):
         obs, _, _, done, info = env.step(policy(obs))
         if trace is not None and not finished[record_env]:
@@ -57,8 +66,9 @@ def rollout_episodes(ckpt: dict, episodes: int, rand: RandomizationConfig, seed:
             trace["height"].append(float(s.height[k]))
             trace["rot"].append(s.rot[k].copy())
             trace["stage"].append(int(info["stage"][k]))
-            cont = [*s.foot_contact[k].tolist()] + [bool(s.link_contact[g][k])
-                                                     for g in env.layout.groups if g != "feet"]
+            cont = [*s.foot_contact[k].tolist()] + [
+                bool(s.link_contact[g][k]) for g in env.layout.groups if g != "feet"
+            ]
             trace["contacts"].append(cont)
             trace["qpos"].append(env.engine.qpos[k].copy())
         if "episodes" in info:
@@ -75,26 +85,32 @@ def rollout_episodes(ckpt: dict, episodes: int, rand: RandomizationConfig, seed:
     thr = np.array([c.threshold for c in env.task.costs])
     frac = merged["stage_fraction"].mean(0)
     metrics = {
-        "task": env.task.name, "kind": ckpt["kind"], "arch": ckpt["arch"],
+        "task": env.task.name,
+        "kind": ckpt["kind"],
+        "arch": ckpt["arch"],
         "episodes": int(len(merged["success"])),
         "success_rate": float(merged["success"].mean()),
         "fail_rate": float(merged["failed"].mean()),
         "stage_fractions": {st: float(f) for st, f in zip(env.task.stages, frac, strict=True)},
         "constraint_satisfaction": {
             c.name: float((merged["mean_costs"][:, j] <= c.threshold).mean())
-            for j, c in enumerate(env.task.costs)},
-        "mean_costs": {c.name: float(merged["mean_costs"][:, j].mean())
-                       for j, c in enumerate(env.task.costs)},
+            for j, c in enumerate(env.task.costs)
+        },
+        "mean_costs": {
+            c.name: float(merged["mean_costs"][:, j].mean()) for j, c in enumerate(env.task.costs)
+        },
         "thresholds": {c.name: float(t) for c, t in zip(env.task.costs, thr, strict=True)},
-        "returns": {r.name: float(merged["returns"][:, i].mean())
-                    for i, r in enumerate(env.task.rewards)},
+        "returns": {
+            r.name: float(merged["returns"][:, i].mean()) for i, r in enumerate(env.task.rewards)
+        },
         "mean_episode_s": float(merged["length"].mean() * env.dt),
         "train_step": int(ckpt.get("step", 0)),
     }
     if trace is not None:
         trace["stages"] = list(env.task.stages)
         trace["contact_names"] = [f"foot{i}" for i in range(len(env.robot.feet))] + [
-            g for g in env.layout.groups if g != "feet"]
+            g for g in env.layout.groups if g != "feet"
+        ]
         trace["robot"] = env.robot
         trace["dt"] = env.dt
     return metrics, trace
@@ -127,8 +143,15 @@ def plot_episode(trace: dict, path: str) -> None:
     ax[1].plot(t, pitch, label="pitch")
     ax[1].set_ylabel("angle [rad]")
     ax[1].legend(loc="upper right")
-    ax[2].imshow(1 - cont.T, aspect="auto", cmap="gray", interpolation="nearest",
-                 extent=(t[0], t[-1], len(trace["contact_names"]) - 0.5, -0.5), vmin=0, vmax=1)
+    ax[2].imshow(
+        1 - cont.T,
+        aspect="auto",
+        cmap="gray",
+        interpolation="nearest",
+        extent=(t[0], t[-1], len(trace["contact_names"]) - 0.5, -0.5),
+        vmin=0,
+        vmax=1,
+    )
     ax[2].set_yticks(range(len(trace["contact_names"])), trace["contact_names"])
     ax[2].set_xlabel("time [s] (contact: black)")
     handles = [plt.Rectangle((0, 0), 1, 1, color=colors[i]) for i in range(len(colors))]
@@ -187,9 +210,15 @@ def _write_mp4(frames: list[np.ndarray], path: str, fps: int) -> None:
     plt.close(fig)
 
 
-def evaluate(checkpoint: str, episodes: int, rand: RandomizationConfig, seed: int = 1,
-             num_envs: int | None = None, video: str | None = None,
-             plot: str | None = None) -> dict:
+def evaluate(
+    checkpoint: str,
+    episodes: int,
+    rand: RandomizationConfig,
+    seed: int = 1,
+    num_envs: int | None = None,
+    video: str | None = None,
+    plot: str | None = None,
+) -> dict:
     """Metrics of `episodes` episodes of a teacher or student checkpoint."""
     ckpt = load_checkpoint(checkpoint)
     metrics, trace = rollout_episodes(ckpt, episodes, rand, seed, num_envs)

@@ -61,8 +61,11 @@ class CsvLog:
             keep = [r for r in rows if r.get("step") and int(float(r["step"])) <= resume_step]
             if rows:
                 self.fields = list(rows[0].keys())
-                buf = ",".join(self.fields) + "\n" + "".join(
-                    ",".join(r[k] for k in self.fields) + "\n" for r in keep)
+                buf = (
+                    ",".join(self.fields)
+                    + "\n"
+                    + "".join(",".join(r[k] for k in self.fields) + "\n" for r in keep)
+                )
                 atomic_write_bytes(path, buf.encode())
         elif path.exists():
             path.unlink()
@@ -72,6 +75,18 @@ class CsvLog:
         if self.fields is None:
             self.fields = list(row.keys())
             self.f.write(",".join(self.fields) + "\n")
+        elif any(k not in self.fields for k in row):  # a new column: rewrite the header
+            self.f.close()
+            with open(self.path, newline="") as f:
+                old = list(csv.DictReader(f))
+            self.fields += [k for k in row if k not in self.fields]
+            buf = (
+                ",".join(self.fields)
+                + "\n"
+                + "".join(",".join(r.get(k) or "" for k in self.fields) + "\n" for r in old)
+            )
+            atomic_write_bytes(self.path, buf.encode())
+            self.f = open(self.path, "a", newline="")
         self.f.write(",".join(_fmt(row.get(k, "")) for k in self.fields) + "\n")
         self.f.flush()
 
@@ -83,11 +98,19 @@ def _fmt(v) -> str:
     return f"{v:.6g}" if isinstance(v, float) else str(v)
 
 
-def train_teacher(out: str | os.PathLike, env_cfg: EnvConfig, algo_cfg: AlgoConfig,
-                  rand: RandomizationConfig, total_steps: int, rollout_steps: int = 24,
-                  checkpoint_every_s: float = 120.0, resume: bool = False,
-                  torch_threads: int = 2, progress: bool = True,
-                  stop_after_s: float | None = None) -> dict:
+def train_teacher(
+    out: str | os.PathLike,
+    env_cfg: EnvConfig,
+    algo_cfg: AlgoConfig,
+    rand: RandomizationConfig,
+    total_steps: int,
+    rollout_steps: int = 24,
+    checkpoint_every_s: float = 120.0,
+    resume: bool = False,
+    torch_threads: int = 2,
+    progress: bool = True,
+    stop_after_s: float | None = None,
+) -> dict:
     """Train a teacher into `out`; with resume=True continue from out/checkpoint.pt."""
     torch.set_num_threads(torch_threads)
     out = Path(out)
@@ -103,8 +126,7 @@ def train_teacher(out: str | os.PathLike, env_cfg: EnvConfig, algo_cfg: AlgoConf
     task = env.task
     pref = np.array([r.preference for r in task.rewards])
     thr = np.array([c.threshold for c in task.costs])
-    learner = MultiObjectivePPO(algo_cfg, env.teacher_obs_dim, env.J, len(task.stages), pref,
-                                thr)
+    learner = MultiObjectivePPO(algo_cfg, env.teacher_obs_dim, env.J, len(task.stages), pref, thr)
     step, update = 0, 0
     if state is not None:
         learner.load_state_dict(state["learner"])
@@ -113,17 +135,26 @@ def train_teacher(out: str | os.PathLike, env_cfg: EnvConfig, algo_cfg: AlgoConf
         env.rng.bit_generator.state = state["env_rng"]
     else:
         torch.manual_seed(env_cfg.seed)
-    meta = {"task": task.name, "robot": task.robot, "algo": algo_cfg.algo,
-            "env": asdict(env_cfg), "algo_cfg": algo_cfg.to_dict(),
-            "randomization": rand.to_dict(), "stages": list(task.stages),
-            "rewards": [r.name for r in task.rewards], "costs": [c.name for c in task.costs],
-            "thresholds": thr.tolist(), "preferences": pref.tolist(),
-            "ppo_cost_weights": learner.ppo_cost_w.tolist(),
-            "obs_layout": env.obs_layout("teacher")}
+    meta = {
+        "task": task.name,
+        "robot": task.robot,
+        "algo": algo_cfg.algo,
+        "env": asdict(env_cfg),
+        "algo_cfg": algo_cfg.to_dict(),
+        "randomization": rand.to_dict(),
+        "stages": list(task.stages),
+        "rewards": [r.name for r in task.rewards],
+        "costs": [c.name for c in task.costs],
+        "thresholds": thr.tolist(),
+        "preferences": pref.tolist(),
+        "ppo_cost_weights": learner.ppo_cost_w.tolist(),
+        "obs_layout": env.obs_layout("teacher"),
+    }
     atomic_write_bytes(out / "config.json", json.dumps(meta, indent=1).encode())
     log = CsvLog(out / "train.csv", step if state is not None else None)
     try:
         from torch.utils.tensorboard import SummaryWriter
+
         tb = SummaryWriter(str(out / "tb"), purge_step=update if state is not None else None)
     except Exception:  # tensorboard missing: CSV still has everything
         tb = None
@@ -134,20 +165,40 @@ def train_teacher(out: str | os.PathLike, env_cfg: EnvConfig, algo_cfg: AlgoConf
     obs = torch.from_numpy(env.reset_all()["teacher"])
     t_start = time.time()
     last_ckpt = time.time()
-    bar = tqdm(total=total_steps, initial=step, unit="step", unit_scale=True,
-               disable=not progress, dynamic_ncols=True)
+    bar = tqdm(
+        total=total_steps,
+        initial=step,
+        unit="step",
+        unit_scale=True,
+        disable=not progress,
+        dynamic_ncols=True,
+    )
 
     def save(path: Path) -> None:
-        save_checkpoint(path, {
-            "kind": "teacher", "arch": "mlp", "task": task.name, "robot": task.robot,
-            "obs_kind": "teacher", "obs_dim": env.teacher_obs_dim, "act_dim": env.J,
-            "hidden": list(algo_cfg.hidden), "frame_dim": env.frame_dim,
-            "actor": learner.actor.state_dict(), "env": asdict(env_cfg),
-            "algo_cfg": algo_cfg.to_dict(), "randomization": rand.to_dict(),
-            "learner": learner.state_dict(), "step": step, "update": update,
-            "torch_rng": torch.get_rng_state(), "env_rng": env.rng.bit_generator.state,
-            "obs_layout": env.obs_layout("teacher"),
-        })
+        save_checkpoint(
+            path,
+            {
+                "kind": "teacher",
+                "arch": "mlp",
+                "task": task.name,
+                "robot": task.robot,
+                "obs_kind": "teacher",
+                "obs_dim": env.teacher_obs_dim,
+                "act_dim": env.J,
+                "hidden": list(algo_cfg.hidden),
+                "frame_dim": env.frame_dim,
+                "actor": learner.actor.state_dict(),
+                "env": asdict(env_cfg),
+                "algo_cfg": algo_cfg.to_dict(),
+                "randomization": rand.to_dict(),
+                "learner": learner.state_dict(),
+                "step": step,
+                "update": update,
+                "torch_rng": torch.get_rng_state(),
+                "env_rng": env.rng.bit_generator.state,
+                "obs_layout": env.obs_layout("teacher"),
+            },
+        )
 
     sim_time = 0.0
     try:
@@ -177,7 +228,8 @@ def train_teacher(out: str | os.PathLike, env_cfg: EnvConfig, algo_cfg: AlgoConf
                 if info["timeout"].any():  # bootstrap time-outs from the terminal state
                     sel = info["timeout"][np.flatnonzero(done)]
                     tv_r, tv_c = learner.values(
-                        torch.from_numpy(info["terminal_obs"]["teacher"][sel]))
+                        torch.from_numpy(info["terminal_obs"]["teacher"][sel])
+                    )
                     ids = np.flatnonzero(info["timeout"])
                     boot_r[ids] += tv_r.numpy()
                     boot_c[ids] += tv_c.numpy()
@@ -196,8 +248,14 @@ def train_teacher(out: str | os.PathLike, env_cfg: EnvConfig, algo_cfg: AlgoConf
             t2 = time.time()
             step += N * T
             update += 1
-            row = {"step": step, "update": update, "wall_s": round(time.time() - t_start, 2),
-                   "steps_per_s": N * T / (t2 - t0), "collect_s": t1 - t0, "update_s": t2 - t1}
+            row = {
+                "step": step,
+                "update": update,
+                "wall_s": round(time.time() - t_start, 2),
+                "steps_per_s": N * T / (t2 - t0),
+                "collect_s": t1 - t0,
+                "update_s": t2 - t1,
+            }
             row.update(stats)
             summ = eplog.summary()
             if summ is not None:
@@ -212,8 +270,9 @@ def train_teacher(out: str | os.PathLike, env_cfg: EnvConfig, algo_cfg: AlgoConf
             post = {"sps": f"{row['steps_per_s']:.0f}"}
             if summ is not None:
                 post["succ"] = f"{summ['success_rate']:.2f}"
-                post["stages"] = "/".join(f"{summ[f'stage{i}']:.2f}"
-                                          for i in range(len(task.stages)))
+                post["stages"] = "/".join(
+                    f"{summ[f'stage{i}']:.2f}" for i in range(len(task.stages))
+                )
             post["Jc"] = "/".join(f"{stats[f'J_C{j}']:.3f}" for j in range(learner.ncost))
             bar.set_postfix(post)
             if time.time() - last_ckpt > checkpoint_every_s:
@@ -227,8 +286,7 @@ def train_teacher(out: str | os.PathLike, env_cfg: EnvConfig, algo_cfg: AlgoConf
         if tb is not None:
             tb.close()
     save(out / "checkpoint.pt")
-    return {"step": step, "update": update, "wall_s": time.time() - t_start,
-            "sim_s": sim_time}
+    return {"step": step, "update": update, "wall_s": time.time() - t_start, "sim_s": sim_time}
 
 
 def check_resumable(out: str | os.PathLike) -> None:

@@ -1,0 +1,211 @@
+"""CoMOPPO learner: known-answer constrained problem, GAE, checkpoints, kill -9 and resume."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from teacher.algorithms import AlgoConfig, MultiObjectivePPO, Rollout, gae
+from teacher.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+
+
+def _toy_run(algo: str, eta: float, updates: int = 80, seed: int = 0) -> tuple[float, float]:
+    """A continuing 1-D bandit: reward r = a, cost c = a + 1, threshold d = 1.5.
+
+    The unconstrained optimum pushes the mean action to the clip (3); the constrained one
+    is E[c] = mean + 1 <= 1.5, i.e. mean action 0.5. Returns (mean action, per-step cost).
+    """
+    torch.manual_seed(seed)
+    cfg = AlgoConfig(
+        algo=algo,
+        gamma=0.5,
+        lam=0.9,
+        eta=eta,
+        hidden=(16,),
+        epochs=4,
+        minibatches=2,
+        actor_lr=3e-3,
+        critic_lr=1e-2,
+        init_std=0.5,
+        ppo_cost_weight=0.0,
+    )
+    learner = MultiObjectivePPO(cfg, 2, 1, 1, np.ones(1), np.array([1.5]))
+    T, N = 8, 128
+    obs = torch.ones(N, 2)
+    costs = []
+    for _ in range(updates):
+        ro = Rollout(T, N, 2, 1, 1, 1)
+        for t in range(T):
+            a, logp, v_r, v_c = learner.act(obs)
+            a_c = a.clamp(-3, 3)
+            ro.obs[t], ro.actions[t], ro.logp[t] = obs, a, logp
+            ro.v_r[t], ro.v_c[t] = v_r, v_c
+            ro.rewards[t] = a_c
+            ro.costs[t] = a_c + 1
+        ro.v_r[T], ro.v_c[T] = learner.values(obs)
+        learner.update(ro)
+        costs.append(float(ro.costs.mean()))
+    with torch.no_grad():
+        mean_a = float(learner.actor(obs[:1]))
+    return mean_a, float(np.mean(costs[-20:]))
+
+
+def test_comoppo_meets_constraint_that_unconstrained_violates():
+    a_con, c_con = _toy_run("comoppo", eta=10.0)
+    a_free, c_free = _toy_run("comoppo", eta=0.0)  # no constraint term: plain objective
+    assert c_free > 2.5, (a_free, c_free)  # unconstrained drives the cost far past d=1.5
+    assert c_con < 1.5 + 0.35, (a_con, c_con)  # constrained hovers at the threshold
+    assert c_con > 0.5, (a_con, c_con)  # ...without giving up the objective entirely
+    assert a_con < a_free - 1.0
+
+
+def test_p3o_penalizes_the_violation():
+    _, c_p3o = _toy_run("p3o", eta=0.0)
+    _, c_free = _toy_run("comoppo", eta=0.0)
+    assert c_p3o < c_free - 0.5
+
+
+def test_gae_matches_hand_computation():
+    g, lam = 0.9, 0.8
+    rew = torch.tensor([[[1.0]], [[2.0]], [[3.0]]])  # (T=3, N=1, heads=1)
+    val = torch.tensor([[[0.5]], [[1.0]], [[1.5]], [[2.0]]])
+    cut = torch.tensor([[0.0], [1.0], [0.0]])  # trace ends after t=1 with boot value 4
+    boot = torch.tensor([[[0.0]], [[4.0]], [[0.0]]])
+    adv, ret = gae(rew, val, cut, boot, g, lam)
+    d2 = 3.0 + g * 2.0 - 1.5
+    d1 = 2.0 + g * 4.0 - 1.0
+    d0 = 1.0 + g * 1.0 - 0.5
+    expect = [d0 + g * lam * d1, d1, d2]
+    assert torch.allclose(adv[:, 0, 0], torch.tensor(expect))
+    assert torch.allclose(ret, adv + val[:-1])
+
+
+def test_corrupt_and_mismatched_checkpoints_give_clear_errors(tmp_path: Path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_checkpoint(bad)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+    other = tmp_path / "other.pt"
+    torch.save({"weights": 1}, other)
+    with pytest.raises(CheckpointError, match="not an s2r checkpoint"):
+        load_checkpoint(other)
+    st = tmp_path / "student.pt"
+    save_checkpoint(
+        st,
+        {
+            "kind": "student",
+            "arch": "mlp",
+            "obs_dim": 3,
+            "act_dim": 1,
+            "actor": {},
+            "task": "go1-backflip",
+        },
+    )
+    with pytest.raises(CheckpointError, match="expected a teacher"):
+        load_checkpoint(st, kind="teacher")
+    trunc = tmp_path / "trunc.pt"
+    save_checkpoint(
+        trunc,
+        {
+            "kind": "teacher",
+            "arch": "mlp",
+            "obs_dim": 3,
+            "act_dim": 1,
+            "actor": {"w": torch.zeros(100)},
+            "task": "go1-backflip",
+        },
+    )
+    trunc.write_bytes(trunc.read_bytes()[:200])
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_checkpoint(trunc)
+
+
+def test_mismatched_weights_give_clear_error(tmp_path: Path):
+    from teacher.checkpoint import build_actor
+    from teacher.modules import MLPActor
+
+    net = MLPActor(10, 12, (8,))
+    p = tmp_path / "c.pt"
+    save_checkpoint(
+        p,
+        {
+            "kind": "teacher",
+            "arch": "mlp",
+            "obs_dim": 11,
+            "act_dim": 12,
+            "hidden": [8],
+            "actor": net.state_dict(),
+            "task": "go1-backflip",
+        },
+    )
+    with pytest.raises(CheckpointError, match="do not match"):
+        build_actor(load_checkpoint(p))
+
+
+def _steps(path: Path) -> list[int]:
+    with open(path, newline="") as f:
+        return [int(float(r["step"])) for r in csv.DictReader(f)]
+
+
+def test_kill9_then_resume_continues_the_curve(tmp_path: Path):
+    out = tmp_path / "run"
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    base = [
+        sys.executable,
+        "-m",
+        "s2r.cli",
+        "train-teacher",
+        "--envs",
+        "8",
+        "--rollout",
+        "8",
+        "--threads",
+        "1",
+        "--checkpoint-every",
+        "0",
+        "--randomization",
+        "off",
+    ]
+    proc = subprocess.Popen(
+        base + ["--steps", "1e6", "--out", str(out)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    ckpt = out / "checkpoint.pt"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if ckpt.exists() and len(_steps(out / "train.csv")) >= 4:
+            break
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = _steps(out / "train.csv")
+    saved = load_checkpoint(ckpt, kind="teacher")["step"]
+    assert saved > 0 and before
+    res = subprocess.run(
+        base + ["--steps", str(saved + 8 * 8 * 3), "--resume", str(out)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    after = _steps(out / "train.csv")
+    # nothing written before the last checkpoint is lost, and the counter continues from it
+    assert after[: len([s for s in before if s <= saved])] == [s for s in before if s <= saved]
+    assert after == sorted(after) and len(set(after)) == len(after)
+    assert after[-1] == saved + 8 * 8 * 3
+    assert load_checkpoint(ckpt, kind="teacher")["step"] == after[-1]
