@@ -5,7 +5,8 @@ mujoco) only when a robot name is given. Never torch.
 
 Inputs 'obs' (B, obs_dim) [and 'h_in' (1, B, H)] -> outputs 'action' (B, A) [and 'h_out'].
 `act` runs batch 1 through pre-allocated, io-bound buffers (the recurrent state ping-pongs
-between two of them); `act_batch` runs any batch through a plain `run`.
+between two of them); `act_batch` runs any batch through a plain `run`. One caller at a time:
+the buffers are shared, so an OnnxPolicy is not for concurrent use from several threads.
 """
 
 from __future__ import annotations
