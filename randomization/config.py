@@ -3,10 +3,21 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
-RESAMPLE = ("env", "reset", "interval", "global")
+RESAMPLE = ("env", "reset", "interval", "global", "step")
+# per-env parameters (randomization.sample.PARAM_ITEMS) may use any schedule but 'step';
+# the others have a fixed one ('reset' is accepted for the noise items: saved configs)
+_FIXED_SCHEDULE = {
+    "push": ("interval",),
+    "reset_joint_scale": ("reset",),
+    "reset_base_vel": ("reset",),
+    "noise_gravity": ("step", "reset"),
+    "noise_q": ("step", "reset"),
+    "noise_qd": ("step", "reset"),
+}
 
 
 class RandomizationError(ValueError):
@@ -20,7 +31,10 @@ class Param:
     lo: float
     hi: float
     enabled: bool = True
-    resample: str = "env"  # env: once at creation; reset: every reset; interval: reset + every N s
+    # env: once at creation; reset: every reset of the env; interval: every reset and every
+    # interval_s of episode time; global: one value for all envs, every interval_s of wall
+    # (simulated) time; step: drawn afresh every control step (observation noise)
+    resample: str = "env"
     interval_s: float = 0.0  # for 'interval' and 'global'
     doc: str = ""
 
@@ -66,9 +80,9 @@ class RandomizationConfig:
     )
     reset_joint_scale: Param = _p(0.5, 1.5, resample="reset", doc="default pose multiplier")
     reset_base_vel: Param = _p(-0.5, 0.5, resample="reset", doc="m/s, rad/s per axis at reset")
-    noise_gravity: Param = _p(-0.05, 0.05, resample="reset", doc="obs noise, projected gravity")
-    noise_q: Param = _p(-0.01, 0.01, resample="reset", doc="obs noise, rad")
-    noise_qd: Param = _p(-1.5, 1.5, resample="reset", doc="obs noise, rad/s")
+    noise_gravity: Param = _p(-0.05, 0.05, resample="step", doc="obs noise, projected gravity")
+    noise_q: Param = _p(-0.01, 0.01, resample="step", doc="obs noise, rad")
+    noise_qd: Param = _p(-1.5, 1.5, resample="step", doc="obs noise, rad/s")
 
     def validate(self) -> RandomizationConfig:
         """Refuse ranges that make no physical sense; returns self."""
@@ -76,12 +90,25 @@ class RandomizationConfig:
             p: Param = getattr(self, f.name)
             if not isinstance(p, Param):
                 raise RandomizationError(f"{f.name}: expected a parameter, got {p!r}")
+            for key in ("lo", "hi", "interval_s"):
+                v = getattr(p, key)
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise RandomizationError(f"{f.name}: {key} must be a finite number, got {v!r}")
+            if not isinstance(p.enabled, bool):
+                raise RandomizationError(f"{f.name}: enabled must be true or false")
             if p.lo > p.hi:
                 raise RandomizationError(f"{f.name}: lo {p.lo} > hi {p.hi}")
             if p.resample not in RESAMPLE:
                 raise RandomizationError(f"{f.name}: resample {p.resample!r} not in {RESAMPLE}")
-            if p.resample in ("interval", "global") and p.interval_s < 0:
-                raise RandomizationError(f"{f.name}: negative interval {p.interval_s}")
+            allowed = _FIXED_SCHEDULE.get(f.name, ("env", "reset", "interval", "global"))
+            if p.resample not in allowed:
+                raise RandomizationError(
+                    f"{f.name}: resample {p.resample!r} not possible; use {' or '.join(allowed)}"
+                )
+            if p.resample in ("interval", "global") and p.enabled and p.interval_s <= 0:
+                raise RandomizationError(
+                    f"{f.name}: resample {p.resample!r} needs interval_s > 0, got {p.interval_s}"
+                )
         if self.friction.enabled and self.friction.lo <= 0:
             raise RandomizationError(f"friction must be > 0, got lo {self.friction.lo}")
         if self.restitution.enabled and not (0 <= self.restitution.lo and self.restitution.hi < 1):
@@ -90,6 +117,12 @@ class RandomizationConfig:
             p = getattr(self, name)
             if p.enabled and p.lo <= 0:
                 raise RandomizationError(f"{name} must be > 0, got lo {p.lo}")
+        for name in ("noise_gravity", "noise_q", "noise_qd"):
+            p = getattr(self, name)
+            if p.enabled and (p.lo > 0 or p.hi < 0):
+                raise RandomizationError(
+                    f"{name}: observation noise must have a range around 0, got [{p.lo}, {p.hi}]"
+                )
         if self.action_lag.enabled and (
             self.action_lag.lo < 0
             or self.action_lag.lo != int(self.action_lag.lo)
@@ -102,21 +135,26 @@ class RandomizationConfig:
         """Refuse an added mass that would make the base mass non-positive."""
         if self.added_mass.enabled and base_mass + self.added_mass.lo <= 0:
             raise RandomizationError(
-                f"added_mass lo {self.added_mass.lo} kg gives a negative base mass "
-                f"({base_mass:.3f} kg nominal)"
+                f"added_mass lo {self.added_mass.lo} kg would make the base mass "
+                f"{base_mass + self.added_mass.lo:.3f} kg <= 0 ({base_mass:.3f} kg nominal)"
             )
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict) -> RandomizationConfig:
+    def from_dict(cls, data: dict, base: RandomizationConfig | None = None) -> RandomizationConfig:
+        """Overrides of `base` (default: the 'wtw' values), item -> {lo, hi, enabled, ...}."""
+        if not isinstance(data, dict):
+            raise RandomizationError("a randomization is an object of item -> {lo, hi, ...}")
         known = {f.name for f in fields(cls)}
         unknown = set(data) - known
         if unknown:
-            raise RandomizationError(f"unknown randomization items: {sorted(unknown)}")
-        base = cls()
-        kw = {}
+            raise RandomizationError(
+                f"unknown randomization items: {sorted(unknown)}; known: {', '.join(sorted(known))}"
+            )
+        base = base or cls()
+        kw = {f.name: getattr(base, f.name) for f in fields(cls)}
         for name, value in data.items():
             if not isinstance(value, dict):
                 raise RandomizationError(f"{name}: expected an object of lo/hi/enabled/...")
@@ -156,11 +194,15 @@ def preset_wide() -> RandomizationConfig:
 PRESETS = {"wtw": RandomizationConfig, "off": preset_off, "wide": preset_wide}
 
 
-def load_randomization(name_or_file: str | None) -> RandomizationConfig:
-    """A preset by name ('wtw', 'off', 'wide') or a JSON file of overrides on 'wtw'."""
+def load_randomization(name_or_file: str | Path | None) -> RandomizationConfig:
+    """A preset by name ('wtw', 'off', 'wide') or a JSON file of overrides.
+
+    The file holds item -> {lo, hi, enabled, resample, interval_s} overrides on the 'wtw'
+    preset, or on the preset named by an optional top-level "preset" key.
+    """
     if name_or_file is None:
         return RandomizationConfig().validate()
-    if name_or_file in PRESETS:
+    if isinstance(name_or_file, str) and name_or_file in PRESETS:
         return PRESETS[name_or_file]().validate()
     path = Path(name_or_file)
     if not path.is_file():
@@ -171,4 +213,13 @@ def load_randomization(name_or_file: str | None) -> RandomizationConfig:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as e:
         raise RandomizationError(f"{path}: not valid JSON ({e})") from None
-    return RandomizationConfig.from_dict(data)
+    if not isinstance(data, dict):
+        raise RandomizationError(f"{path}: expected a JSON object of item -> overrides")
+    data = dict(data)
+    preset = data.pop("preset", "wtw")
+    if preset not in PRESETS:
+        raise RandomizationError(f"{path}: unknown preset {preset!r}; use {', '.join(PRESETS)}")
+    try:
+        return RandomizationConfig.from_dict(data, base=PRESETS[preset]())
+    except RandomizationError as e:
+        raise RandomizationError(f"{path}: {e}") from None

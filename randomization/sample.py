@@ -25,6 +25,21 @@ MODEL_ITEMS = (
     "gravity_offset",
 )
 INTERVAL_ITEMS = ("motor_strength", "motor_offset", "kp_factor", "kd_factor")
+# every per-env parameter `sample_params` returns; each follows its Param.resample schedule
+PARAM_ITEMS = (
+    "friction",
+    "restitution",
+    "added_mass",
+    "com_offset",
+    "motor_strength",
+    "motor_offset",
+    "kp_factor",
+    "kd_factor",
+    "gravity_offset",
+    "action_lag",
+)
+# the items whose values live in the actuators (gains) rather than in other model fields
+ACTUATOR_ITEMS = ("motor_strength", "kp_factor", "kd_factor")
 
 
 def _shape(name: str, n: int, njoint: int) -> tuple[int, ...]:
@@ -67,20 +82,22 @@ def draw(
 def sample_params(
     cfg: RandomizationConfig, rng: np.random.Generator, n: int, njoint: int
 ) -> dict[str, np.ndarray]:
-    """Every per-env parameter for n envs (NaN friction = keep the model's own)."""
+    """Every per-env parameter (PARAM_ITEMS) for n envs; NaN friction = keep the model's own.
+
+    A 'global' item has one value broadcast to every env. action_lag is an int64 count of
+    physics steps, 0 when the item is off.
+    """
     out = {}
-    for name, nominal in _NOMINAL.items():
-        if name == "push":
-            continue
+    for name in PARAM_ITEMS:
         p = getattr(cfg, name)
+        integer = name == "action_lag"
+        nominal = 0.0 if integer else _NOMINAL[name]
         shape = _shape(name, n, njoint)
         if p.resample == "global":
-            out[name] = np.broadcast_to(draw(p, shape[1:], rng, nominal), shape).copy()
+            val = np.broadcast_to(draw(p, shape[1:], rng, nominal, integer), shape).copy()
         else:
-            out[name] = draw(p, shape, rng, nominal)
-    out["action_lag"] = draw(cfg.action_lag, (n,), rng, 6.0, integer=True).astype(np.int64)
-    if not cfg.action_lag.enabled:
-        out["action_lag"][:] = 0
+            val = draw(p, shape, rng, nominal, integer)
+        out[name] = val.astype(np.int64) if integer else val
     return out
 
 
@@ -98,10 +115,12 @@ def resample(
         if not p.enabled or n == 0:
             continue
         arr = params[name]
+        integer = name == "action_lag"
+        nominal = 0.0 if integer else _NOMINAL[name]
         if p.resample == "global":
-            arr[:] = draw(p, arr.shape[1:], rng, _NOMINAL[name])
+            arr[:] = draw(p, arr.shape[1:], rng, nominal, integer)
         else:
-            arr[ids] = draw(p, (n,) + arr.shape[1:], rng, _NOMINAL[name])
+            arr[ids] = draw(p, (n,) + arr.shape[1:], rng, nominal, integer)
 
 
 def restitution_to_dampratio(e: np.ndarray) -> np.ndarray:
