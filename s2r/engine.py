@@ -30,6 +30,7 @@ class CpuMujocoEngine:
         # derived outputs, refreshed after each call
         self.sensordata = self.batch.bind("sensordata")
         self.actuator_force = self.batch.bind("actuator_force")
+        self._kin: mujoco.batch.Batch | None = None  # for geom_poses, made on first use
         self._warn_seen = self._bad_state_warnings()
 
     def _bad_state_warnings(self) -> np.ndarray:
@@ -50,12 +51,34 @@ class CpuMujocoEngine:
         except mujoco.batch.SimulationError as e:
             raise EngineError(str(e)) from e
 
-    def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        """Reset the given environments to (qpos, qvel), clearing warm-starts, then forward."""
+    def reset(
+        self,
+        ids: np.ndarray,
+        qpos: np.ndarray,
+        qvel: np.ndarray,
+        ctrl: np.ndarray | None = None,
+    ) -> None:
+        """Reset the given environments to (qpos, qvel[, ctrl]), clearing warm-starts, then
+        forward (so contact sensors and actuator forces describe the new state)."""
         self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
         self.qpos[ids] = qpos
         self.qvel[ids] = qvel
+        if ctrl is not None:
+            self.ctrl[ids] = ctrl
         self.batch.forward(ids)
+
+    def geom_poses(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (k, ngeom, 3) and rotations (k, ngeom, 3, 3) of every geom at the
+        given (k, nq) configurations; the simulations themselves are untouched."""
+        k = len(qpos)
+        if self._kin is None or self._kin.nsim < k:
+            self._kin = mujoco.batch.Batch(self.model, max(k, self.nenv), 1)
+            self._kin_views = tuple(self._kin.bind(f) for f in ("qpos", "geom_xpos", "geom_xmat"))
+        q, xpos, xmat = self._kin_views
+        ids = np.arange(k)
+        q[ids] = qpos
+        self._kin.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS.value)
+        return xpos[ids].copy(), xmat[ids].reshape(k, -1, 3, 3).copy()
 
     def per_env(self, field: str) -> np.ndarray:
         """A live (nenv, ...) array of a model field that may differ per environment."""

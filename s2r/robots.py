@@ -46,6 +46,9 @@ class RobotSpec:
     fail_links: tuple[str, ...] = ()  # groups whose contact ends the episode
     action_scale: float = 0.25
     foot_geoms_are_bodies: bool = False
+    # a body-link group, one link per foot in foot order, whose contact also counts as that
+    # foot's contact (SPEC §1: "feet or calves")
+    foot_link_group: str | None = None
 
     @property
     def num_joints(self) -> int:
@@ -98,6 +101,7 @@ GO1 = RobotSpec(
         "calf": tuple(f"calfgeoms:{leg}_calf" for leg in _LEGS),
     },
     fail_links=("base", "hip"),
+    foot_link_group="calf",
 )
 
 _H1_JOINTS = (
@@ -221,10 +225,15 @@ def menagerie_scene(robot: RobotSpec) -> Path:
 
 @dataclass
 class SensorLayout:
-    """Where each contact group sits in sensordata: group -> list of sensordata offsets."""
+    """Where each contact group sits in sensordata: group -> list of sensordata offsets.
+
+    `links` splits each group by link: group -> one list of offsets per link of the group
+    (a Go1 calf link has two collision geoms, hence two sensors).
+    """
 
     groups: dict[str, list[int]]
     nsensordata: int
+    links: dict[str, list[list[int]]] = field(default_factory=dict)
 
 
 def _add_contact_sensor(spec: mujoco.MjSpec, objtype, objname: str, name: str) -> None:
@@ -322,12 +331,19 @@ def sensor_layout(model: mujoco.MjModel, robot: RobotSpec) -> SensorLayout:
     for link_i, _ in enumerate(robot.feet):
         sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, f"c_foot{link_i}")
         groups["feet"].append(int(model.sensor_adr[sid]))
+    links: dict[str, list[list[int]]] = {"feet": [[a] for a in groups["feet"]]}
+    for group, members in robot.body_links.items():
+        links[group] = [[] for _ in members]
     for s in range(model.nsensor):
         name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SENSOR, s)
         for group in robot.body_links:
-            if name.startswith(f"c_{group}"):
-                groups[group].append(int(model.sensor_adr[s]))
-    return SensorLayout(groups=groups, nsensordata=int(model.nsensordata))
+            rest = name[len(f"c_{group}") :]
+            # c_{group}{link} or c_{group}{link}_{geom}; the link index must follow directly
+            if name.startswith(f"c_{group}") and rest.split("_")[0].isdigit():
+                adr = int(model.sensor_adr[s])
+                groups[group].append(adr)
+                links[group][int(rest.split("_")[0])].append(adr)
+    return SensorLayout(groups=groups, nsensordata=int(model.nsensordata), links=links)
 
 
 def joint_addresses(model: mujoco.MjModel, robot: RobotSpec) -> tuple[np.ndarray, np.ndarray]:
