@@ -26,8 +26,9 @@ def bench_sim(
     """Env control steps/s (physics, PD, obs, rewards, costs, stages, resets) vs raw MuJoCo.
 
     Both halves run in this process, alternating in rounds so they see the same machine
-    load; the raw half steps a plain `mujoco.batch.Batch` of the same model from the env's
-    current states with the same controls, `decimation` physics steps per control step.
+    load; the raw half steps a plain `mujoco.batch.Batch` of the same model and per-env
+    parameters from the env's current states with the same controls, `decimation` physics
+    steps per control step in one call.
     """
     env = StageEnv(
         EnvConfig(task=task, num_envs=num_envs, nthread=nthread, contact=contact, seed=seed),
@@ -36,6 +37,10 @@ def bench_sim(
     rng = np.random.default_rng(seed)
     raw = mujoco.batch.Batch(env.model, num_envs, nthread)
     raw_qpos, raw_qvel, raw_ctrl = raw.bind("qpos"), raw.bind("qvel"), raw.bind("ctrl")
+    # the same per-env physics (randomized friction, masses, gains, gravity) as the env
+    for name, values in env._fields.items():
+        raw.expand(name)[:] = values
+    raw.set_const()
     env_time = raw_time = 0.0
     env_steps = raw_steps = 0
     rounds = max(2, int(seconds // 2))

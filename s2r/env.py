@@ -4,7 +4,12 @@ Per control step (50 Hz): EMA action filter -> action delay buffer -> PD torques
 step (MuJoCo actuators, decimation 4 at dt 0.005) -> batched state -> stage rules, rewards,
 costs, fails -> episode metrics -> reset of the finished envs only -> observations.
 Every operation is an array operation over envs; the only Python loops run over substep
-segments, terms and stages.
+segments, terms, stages and randomization items.
+
+Timing conventions (tests/test_env_control.py pins them): the PD target issued at control step
+t is applied from physics step t*decimation + lag on (lag = the env's `action_lag`, physics
+steps); contact forces and torques in the state are those MuJoCo computed in the last physics
+step of the control period.
 """
 
 from __future__ import annotations
@@ -15,7 +20,13 @@ import mujoco
 import numpy as np
 
 from randomization.config import RandomizationConfig
-from randomization.sample import INTERVAL_ITEMS, model_fields, resample, sample_params
+from randomization.sample import (
+    ACTUATOR_ITEMS,
+    PARAM_ITEMS,
+    model_fields,
+    resample,
+    sample_params,
+)
 from s2r.engine import make_engine
 from s2r.robots import ContactConfig, build_model, get_robot, joint_addresses, sensor_layout
 from s2r.tasks import Task, get_task
@@ -25,6 +36,9 @@ FOOT_CONTACT_N = 10.0
 LINK_CONTACT_N = 1.0
 FRAME_HISTORY_TEACHER = 3
 FRAME_HISTORY_STUDENT = 10
+TRIGGER_WINDOW_S = 0.2
+# model fields that mj_setConst reads: writing them needs a set_const
+_SETCONST_ITEMS = ("added_mass", "com_offset")
 
 
 @dataclass
@@ -71,12 +85,19 @@ def frame_names(num_joints: int) -> list[tuple[str, int]]:
     ]
 
 
-def trigger_command(t_since_start: np.ndarray) -> np.ndarray:
-    """The back-flip trigger one-hot: [not triggered, within 0.2 s of the trigger, after]."""
-    out = np.zeros((len(t_since_start), 3))
-    out[:, 0] = t_since_start <= 0
-    out[:, 1] = (t_since_start > 0) & (t_since_start <= 0.2)
-    out[:, 2] = t_since_start > 0.2
+def trigger_command(t_since_trigger: np.ndarray) -> np.ndarray:
+    """The trigger one-hot [not triggered, within 0.2 s of the trigger, after].
+
+    t_since_trigger is the time since the trigger stage (sit) was entered; NaN or negative
+    means not triggered yet.
+    """
+    t = np.asarray(t_since_trigger, dtype=np.float64)
+    out = np.zeros((len(t), 3))
+    within = (t >= 0) & (t < TRIGGER_WINDOW_S)
+    after = t >= TRIGGER_WINDOW_S
+    out[:, 0] = ~(within | after)
+    out[:, 1] = within
+    out[:, 2] = after
     return out
 
 
@@ -90,10 +111,20 @@ class StageEnv:
         task: Task | None = None,
     ):
         self.cfg = cfg
+        if cfg.num_envs < 1 or cfg.decimation < 1:
+            raise ValueError("num_envs and decimation must be >= 1")
+        if cfg.teacher_history > cfg.student_history:
+            raise ValueError("teacher_history must not exceed student_history")
         self.task = task or get_task(cfg.task)
         self.robot = get_robot(self.task.robot)
         self.rand = (randomization or RandomizationConfig()).validate()
         self.model = build_model(self.robot, ContactConfig.named(cfg.contact))
+        # an unstable simulation must not silently restart at qpos0: MuJoCo's auto-reset
+        # zeroes ctrl, which _physics detects; the env then ends that episode (info 'unstable')
+        self.base_body = mujoco.mj_name2id(
+            self.model, mujoco.mjtObj.mjOBJ_BODY, self.robot.base_body
+        )
+        self.rand.check_mass(float(self.model.body_mass[self.base_body]))
         self.n = n = cfg.num_envs
         self.engine = make_engine(cfg.engine, self.model, n, cfg.nthread)
         self.rng = np.random.default_rng(cfg.seed)
@@ -106,10 +137,20 @@ class StageEnv:
         self.J = self.robot.num_joints
         self.qadr, self.vadr = joint_addresses(self.model, self.robot)
         self.layout = sensor_layout(self.model, self.robot)
-        self.base_body = mujoco.mj_name2id(
-            self.model, mujoco.mjtObj.mjOBJ_BODY, self.robot.base_body
+        self._foot_idx = self._force_index(self.layout.groups["feet"])
+        fg = self.robot.foot_link_group
+        self._foot_link_idx = (
+            [self._force_index(adrs) for adrs in self.layout.links[fg]] if fg else None
         )
-        self.rand.check_mass(float(self.model.body_mass[self.base_body]))
+        self._group_idx = {
+            g: self._force_index(a) for g, a in self.layout.groups.items() if g != "feet"
+        }
+        self._link_idx = {
+            g: [self._force_index(a) for a in links]
+            for g, links in self.layout.links.items()
+            if g != "feet"
+        }
+        self._floor_geoms = self._collision_geoms()
         self.nominal = {
             "geom_friction": self.model.geom_friction.copy(),
             "geom_solref": self.model.geom_solref.copy(),
@@ -117,6 +158,7 @@ class StageEnv:
             "body_ipos": self.model.body_ipos.copy(),
             "gravity": self.model.opt.gravity.copy(),
         }
+        self._floor_mu = self._nominal_foot_friction()
         self.params = sample_params(self.rand, self.rng, n, self.J)
         self._fields = {
             name: self.engine.per_env(name)
@@ -131,23 +173,25 @@ class StageEnv:
             )
         }
         self._apply_params(np.arange(n))
+        self._schedule()
         # delay buffer of PD targets at control rate, newest last
-        self.max_lag = int(max(self.params["action_lag"].max(), self.rand.action_lag.hi))
-        self.hist_len = self.max_lag // cfg.decimation + 2
+        self.max_lag = int(max(self.params["action_lag"].max(), self.rand.action_lag.hi, 0))
+        self.hist_len = -(-self.max_lag // cfg.decimation) + 1
         self.target_buf = np.zeros((n, self.hist_len, self.J))
         # per-env episode state
         self.stage = np.zeros(n, dtype=np.int64)
         self.step_count = np.zeros(n, dtype=np.int64)
         self.stage_steps = np.zeros(n, dtype=np.int64)
         self.start_time = np.zeros(n)
+        self.trigger_time = np.full(n, np.nan)
         self.turn = np.zeros(n)
+        self.half_turned = np.zeros(n, dtype=bool)
         self.command = np.zeros((n, 3))
         self.last_action = np.zeros((n, self.J))
         self.q_target = np.tile(self.q0, (n, 1))
-        self.next_interval = np.zeros(n)
         self.next_push = np.zeros(n)
-        self.next_gravity = 0.0
         self.global_time = 0.0
+        self._unstable = np.zeros(n, dtype=bool)
         nf = self.frame_dim
         self.hist_student = np.zeros((n, cfg.student_history, nf))
         self.stats = EpisodeStats(
@@ -178,6 +222,8 @@ class StageEnv:
 
     def obs_layout(self, kind: str) -> list[tuple[str, int]]:
         """Names and sizes of the observation parts, in order ('teacher' or 'student')."""
+        if kind not in ("teacher", "student"):
+            raise ValueError(f"unknown observation kind {kind!r}; use 'teacher' or 'student'")
         frames = frame_names(self.J)
         hist = self.cfg.teacher_history if kind == "teacher" else self.cfg.student_history
         out = [(f"{name}[t-{k}]", size) for k in range(hist) for name, size in frames]
@@ -194,33 +240,69 @@ class StageEnv:
         return out
 
     # ------------------------------------------------------------ randomization
-    def _apply_params(self, ids: np.ndarray) -> None:
+    def _schedule(self) -> None:
+        """Group the enabled per-env parameters by their resample rule (Param.resample)."""
+        r = self.rand
+        on = [name for name in PARAM_ITEMS if getattr(r, name).enabled]
+        self._reset_items = tuple(x for x in on if getattr(r, x).resample in ("reset", "interval"))
+        self._interval_groups: list[tuple[float, tuple[str, ...], np.ndarray]] = []
+        self._global_groups: list[list] = []  # [interval_s, names, next global time]
+        for kind in ("interval", "global"):
+            by_dt: dict[float, list[str]] = {}
+            for x in on:
+                p = getattr(r, x)
+                if p.resample == kind:
+                    by_dt.setdefault(float(p.interval_s), []).append(x)
+            for dt, names in sorted(by_dt.items()):
+                if kind == "interval":
+                    self._interval_groups.append((dt, tuple(names), np.full(self.n, dt)))
+                else:
+                    self._global_groups.append([dt, tuple(names), dt])
+
+    def _apply_params(self, ids: np.ndarray, names: tuple[str, ...] | None = None) -> None:
+        """Write the parameters of envs `ids` into the per-env model (only `names` if given)."""
+        if names is not None:
+            if not set(names) & {"friction", "restitution", "added_mass", "com_offset"}:
+                if set(names) & set(ACTUATOR_ITEMS):
+                    self._write_actuators(ids)
+                if "gravity_offset" in names:
+                    self._write_gravity()
+                return
         vals = model_fields(self.nominal, self.params, ids, self.base_body, self.kp, self.kd)
         for name, arr in vals.items():
-            if name == "opt.gravity":  # global: every env
-                self._fields[name][:] = self.nominal["gravity"] + self.params["gravity_offset"]
-            else:
+            if name != "opt.gravity":
                 self._fields[name][ids] = arr
-        self.engine.set_const(ids)
+        self._write_gravity()
+        if names is None or set(names) & set(_SETCONST_ITEMS):
+            self.engine.set_const(ids)
 
-    def _periodic_randomization(self) -> None:
-        t = self.step_count * self.dt
-        due = np.flatnonzero(t >= self.next_interval)
-        if len(due):
-            resample(self.rand, self.params, self.rng, due, INTERVAL_ITEMS)
-            self._write_actuators(due)
-            self.next_interval[due] = t[due] + self.rand.motor_strength.interval_s
-        g = self.rand.gravity_offset
-        if g.enabled and self.global_time >= self.next_gravity:
-            resample(self.rand, self.params, self.rng, np.arange(self.n), ("gravity_offset",))
-            self._fields["opt.gravity"][:] = self.nominal["gravity"] + self.params["gravity_offset"]
-            self.next_gravity = self.global_time + g.interval_s
-        p = self.rand.push
-        if p.enabled:
-            due = np.flatnonzero(t >= self.next_push)
-            if len(due):
-                self.engine.qvel[due, 0:2] += self.rng.uniform(p.lo, p.hi, size=(len(due), 2))
-                self.next_push[due] = t[due] + p.interval_s
+    def set_params(self, values: dict[str, np.ndarray | float], ids=None) -> None:
+        """Set randomized parameters of envs `ids` (default all) and write them into the model,
+        e.g. set_params({"friction": 0.1}) for an evaluation at one friction. The values hold
+        until the item's own schedule resamples it (an item that is off never is)."""
+        ids = np.arange(self.n) if ids is None else np.atleast_1d(np.asarray(ids))
+        for name, v in values.items():
+            if name not in self.params:
+                raise ValueError(f"unknown parameter {name!r}; known: {', '.join(self.params)}")
+            arr = self.params[name]
+            if getattr(self.rand, name).resample == "global":
+                arr[:] = np.broadcast_to(v, arr.shape[1:]) if arr.ndim > 1 else v
+            else:
+                arr[ids] = v
+        if "action_lag" in values:
+            self._grow_delay(int(self.params["action_lag"].max()))
+        self._apply_params(ids if "gravity_offset" not in values else np.arange(self.n))
+
+    def _grow_delay(self, lag: int) -> None:
+        """Make the target buffer hold `lag` physics steps (older slots copy the oldest)."""
+        need = -(-lag // self.cfg.decimation) + 1
+        if need > self.hist_len:
+            pad = np.repeat(self.target_buf[:, :1], need - self.hist_len, axis=1)
+            self.target_buf = np.concatenate([pad, self.target_buf], axis=1)
+            self.hist_len, self.max_lag = need, max(self.max_lag, lag)
+
+    def _write_gravity(self) -> None:
+        self._fields["opt.gravity"][:] = self.nominal["gravity"] + self.params["gravity_offset"]
 
     def _write_actuators(self, ids: np.ndarray) -> None:
         strength = self.params["motor_strength"][ids][:, None]
@@ -231,10 +313,82 @@ class StageEnv:
             -strength * self.kd * self.params["kd_factor"][ids][:, None]
         )
 
+    def _periodic_randomization(self) -> None:
+        t = self.step_count * self.dt
+        for dt, names, nxt in self._interval_groups:
+            due = np.flatnonzero(t >= nxt)
+            if len(due):
+                resample(self.rand, self.params, self.rng, due, names)
+                self._apply_params(due, names)
+                nxt[due] = t[due] + dt
+        for group in self._global_groups:
+            dt, names, nxt = group
+            if self.global_time >= nxt:
+                everyone = np.arange(self.n)
+                resample(self.rand, self.params, self.rng, everyone, names)
+                self._apply_params(everyone, names)
+                group[2] = self.global_time + dt
+        p = self.rand.push
+        if p.enabled:
+            due = np.flatnonzero(t >= self.next_push)
+            if len(due):
+                self.engine.qvel[due, 0:2] += self.rng.uniform(p.lo, p.hi, size=(len(due), 2))
+                self.next_push[due] = t[due] + p.interval_s
+
     # ------------------------------------------------------------------ resets
     def reset_all(self) -> dict[str, np.ndarray]:
+        """Reset every env (a new episode everywhere) and return the first observation."""
         self._reset(np.arange(self.n))
+        self._sim_state()
         return self.observe()
+
+    def _collision_geoms(self) -> dict[str, np.ndarray]:
+        """The robot's floor-colliding geoms, for the lowest point of a reset pose."""
+        m = self.model
+        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        ids = np.flatnonzero(
+            ((m.geom_contype != 0) | (m.geom_conaffinity != 0)) & (np.arange(m.ngeom) != floor)
+        )
+        return {"ids": ids, "type": m.geom_type[ids], "size": m.geom_size[ids]}
+
+    def _nominal_foot_friction(self) -> float:
+        """Friction of a foot-floor contact with friction randomization off (MuJoCo takes the
+        larger coefficient of the two geoms)."""
+        m = self.model
+        mu = [m.geom_friction[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor"), 0]]
+        for foot in self.robot.feet:
+            if foot.startswith("geom:"):
+                mu.append(
+                    m.geom_friction[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, foot[5:]), 0]
+                )
+            else:
+                body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, foot)
+                sel = self._floor_geoms["ids"][m.geom_bodyid[self._floor_geoms["ids"]] == body]
+                mu.append(m.geom_friction[sel, 0].min() if len(sel) else mu[0])
+        return float(max(mu[0], min(mu[1:])))
+
+    def _lowest_point(self, qpos: np.ndarray) -> np.ndarray:
+        """(k,) world z of the lowest point of the robot's collision geoms at poses qpos."""
+        g = self._floor_geoms
+        xpos, xmat = self.engine.geom_poses(qpos)
+        z, rz = xpos[:, g["ids"], 2], xmat[:, g["ids"], 2, :]  # rz: row z of each rotation
+        size, typ = g["size"], g["type"]
+        ext = np.broadcast_to(self.model.geom_rbound[g["ids"]], z.shape).copy()
+        G = mujoco.mjtGeom
+        az = np.abs(rz[..., 2])
+        sel = typ == G.mjGEOM_SPHERE
+        ext[:, sel] = size[sel, 0]
+        sel = typ == G.mjGEOM_CAPSULE
+        ext[:, sel] = size[sel, 0] + size[sel, 1] * az[:, sel]
+        sel = typ == G.mjGEOM_CYLINDER
+        ext[:, sel] = size[sel, 0] * np.sqrt(np.clip(1 - az[:, sel] ** 2, 0, 1)) + (
+            size[sel, 1] * az[:, sel]
+        )
+        sel = typ == G.mjGEOM_BOX
+        ext[:, sel] = np.sum(np.abs(rz[:, sel]) * size[sel], axis=-1)
+        sel = typ == G.mjGEOM_ELLIPSOID
+        ext[:, sel] = np.sqrt(np.sum((rz[:, sel] * size[sel]) ** 2, axis=-1))
+        return (z - ext).min(axis=1)
 
     def _reset(self, ids: np.ndarray) -> None:
         """Reset only envs `ids`: state, randomization of reset items, episode bookkeeping."""
@@ -242,8 +396,9 @@ class StageEnv:
         if k == 0:
             return
         rnd = self.rand
-        resample(self.rand, self.params, self.rng, ids, INTERVAL_ITEMS)
-        self._write_actuators(ids)
+        if self._reset_items:
+            resample(self.rand, self.params, self.rng, ids, self._reset_items)
+            self._apply_params(ids, self._reset_items)
         scale = (
             self.rng.uniform(rnd.reset_joint_scale.lo, rnd.reset_joint_scale.hi, (k, self.J))
             if rnd.reset_joint_scale.enabled
@@ -254,11 +409,13 @@ class StageEnv:
         qpos[:, 3:7] = (1.0, 0.0, 0.0, 0.0)
         q = np.clip(self.q0 * scale, self.robot.hard_q_min, self.robot.hard_q_max)
         qpos[:, self.qadr] = q
+        # a scaled pose may reach below the floor at the nominal start height: lift it out
+        qpos[:, 2] -= np.minimum(self._lowest_point(qpos), 0.0)
         qvel = np.zeros((k, self.model.nv))
-        if rnd.reset_base_vel.enabled:
-            qvel[:, 0:3] = self.rng.uniform(rnd.reset_base_vel.lo, rnd.reset_base_vel.hi, (k, 3))
-        self.engine.reset(ids, qpos, qvel)
-        self.engine.ctrl[ids] = q
+        if rnd.reset_base_vel.enabled:  # linear and angular, per axis (as released)
+            qvel[:, 0:6] = self.rng.uniform(rnd.reset_base_vel.lo, rnd.reset_base_vel.hi, (k, 6))
+        ctrl = q - self.params["motor_offset"][ids]
+        self.engine.reset(ids, qpos, qvel, ctrl)
         self.q_target[ids] = q
         self.target_buf[ids] = q[:, None, :]
         self.last_action[ids] = 0.0
@@ -266,14 +423,20 @@ class StageEnv:
         self.step_count[ids] = 0
         self.stage_steps[ids] = 0
         self.turn[ids] = 0.0
+        self.half_turned[ids] = False
+        self.trigger_time[ids] = np.nan
+        self._unstable[ids] = False
         lo, hi = self.task.start_time
         self.start_time[ids] = self.rng.uniform(lo, hi, k)
-        self.next_interval[ids] = rnd.motor_strength.interval_s
+        for dt, _, nxt in self._interval_groups:
+            nxt[ids] = dt
         self.next_push[ids] = rnd.push.interval_s
         if self.task.command == "velocity":
             cmd = self.rng.uniform((-2, -1, -2), (2, 1, 2), (k, 3))
             cmd[np.linalg.norm(cmd, axis=1) < 0.5] = 0.0
             self.command[ids] = cmd
+        else:
+            self.command[ids] = trigger_command(np.full(k, np.nan))
         self.stats.reset(ids)
         self.hist_student[ids] = 0.0
         self._fresh[ids] = True
@@ -283,17 +446,22 @@ class StageEnv:
         """Step physics one control period with per-substep delayed targets."""
         dec = self.cfg.decimation
         lag = self.params["action_lag"]  # (n,) physics steps
-        # at substep k the active target was issued `back` control steps ago (0 = newest)
+        # at substep k the active target was issued `back` control steps ago (0 = newest):
+        # the newest t' with t' * dec + lag <= t * dec + k, i.e. back = ceil((lag - k) / dec)
         k = np.arange(dec)
-        back = -np.floor_divide(k[None, :] - lag[:, None], dec) - 1  # (n, dec), >= 0
+        back = -np.floor_divide(k[None, :] - lag[:, None], dec)  # (n, dec)
         back = np.clip(back, 0, self.hist_len - 1)
         offset = self.params["motor_offset"]
+        rows = np.arange(self.n)
+        ctrl = self.engine.ctrl
         seg_start = 0
         for s in range(1, dec + 1):
             if s == dec or np.any(back[:, s] != back[:, seg_start]):
                 idx = self.hist_len - 1 - back[:, seg_start]
-                self.engine.ctrl[:] = self.target_buf[np.arange(self.n), idx] - offset
+                ctrl[:] = self.target_buf[rows, idx] - offset
                 self.engine.step(s - seg_start)
+                # MuJoCo's auto-reset of a diverged simulation zeroes its ctrl
+                self._unstable |= ~ctrl.any(axis=1)
                 seg_start = s
 
     def step(self, action: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
@@ -313,31 +481,26 @@ class StageEnv:
         self.last_action = action
         self._periodic_randomization()
         self._physics()
+        unstable = self._unstable | ~np.isfinite(self.engine.qpos).all(axis=1)
         self.step_count += 1
         self.stage_steps += 1
         self.global_time += self.dt
         self._fresh[:] = False
         s = self._sim_state()
-        # rotation progress in the task's turn stages
-        if self.task.turn_stages:
-            spin_mask = self.task.stage_mask(self.stage, self.task.turn_stages)
-            self.turn += (
-                spin_mask * self.task.turn_sign * s.ang_vel[:, self.task.turn_axis] * (self.dt)
-            )
-            s.turn = self.turn
         task = self.task
+        in_turn = None
+        if task.turn_stages:
+            in_turn = task.stage_mask(self.stage, task.turn_stages)
+            # rotation progress in the task's turn stages
+            self.turn += in_turn * task.turn_sign * s.ang_vel[:, task.turn_axis] * self.dt
+            if task.half_turn_when is not None:
+                self.half_turned |= in_turn & (task.half_turn_when(s) > 0)
         rewards = evaluate_stagewise(task.rewards, self.stage, s, task.stages, lambda t: 0.0)
         costs = evaluate_stagewise(task.costs, self.stage, s, task.stages, lambda t: t.threshold)
-        failed = task.fail(s) > 0
-        # a diverged simulation (MuJoCo reset it after a bad qpos/qvel/qacc) ends its episode
-        # with neutral rewards and costs: the state it reports is not a consequence of physics
-        diverged = self.engine.diverged()
-        if diverged.any():
-            rewards[diverged] = 0.0
-            costs[diverged] = [c.threshold for c in task.costs]
-            failed |= diverged
+        failed = (task.fail(s) > 0) | unstable
         prev_stage = self.stage.copy()
         self._advance(s)
+        self._update_command(s)
         advanced = self.stage != prev_stage
         timeout = (self.step_count >= self.max_steps) & ~failed
         done = failed | timeout
@@ -346,54 +509,63 @@ class StageEnv:
             "stage_advanced": advanced,
             "failed": failed,
             "timeout": timeout,
+            "unstable": unstable,
             "stage": prev_stage,
         }
         if done.any():
             ids = np.flatnonzero(done)
-            success = np.zeros(self.n, dtype=bool)
-            success[ids] = (task.success(s)[ids] > 0) & timeout[ids]
-            info["episodes"] = self.stats.finish(ids, success[ids], failed[ids])
+            success = (task.success(s)[ids] > 0) & timeout[ids]
+            info["episodes"] = self.stats.finish(ids, success, failed[ids])
             # the terminal observation, for bootstrapping time-outs
             info["terminal_obs"] = self.observe(ids)
             self._reset(ids)
-            self.state = self._sim_state()
+            self._sim_state()
         obs = self.observe()
         return obs, rewards, costs, done, info
 
     def _advance(self, s: SimState) -> None:
         """Apply at most one transition per env per step, in declaration order."""
-        moved = np.zeros(self.n, dtype=bool)
-        for tr in self.task.transitions:
-            src, dst = self.task.stage_index(tr.src), self.task.stage_index(tr.dst)
-            cand = (self.stage == src) & ~moved
-            if not cand.any():
-                continue
-            go = cand & (tr.when(s) > 0)
-            self.stage[go] = dst
-            moved |= go
+        new, moved = self.task.advance(self.stage, s)
+        self.stage[:] = new
         self.stage_steps[moved] = 0
+        if self.task.command == "trigger":
+            first = moved & (self.stage == self.task.trigger_index) & np.isnan(self.trigger_time)
+            self.trigger_time[first] = s.t[first]
         s.stage = self.stage
 
+    def _update_command(self, s: SimState) -> None:
+        """The trigger one-hot follows the actual entry into the trigger stage."""
+        if self.task.command == "trigger":
+            self.command[:] = trigger_command(self.step_count * self.dt - self.trigger_time)
+        s.command = self.command
+
     # ------------------------------------------------------------------ state/obs
+    def _force_index(self, adrs: list[int]) -> np.ndarray:
+        return np.asarray(adrs, dtype=np.int64).reshape(-1, 1) + np.arange(3)
+
     def _sim_state(self) -> SimState:
         eng = self.engine
         qpos, qvel = eng.qpos, eng.qvel
         rot = quat_to_rot(qpos[:, 3:7])
-        lin_world = qvel[:, 0:3]
-        lin_body = np.einsum("nji,nj->ni", rot, lin_world)
+        lin_body = np.einsum("nji,nj->ni", rot, qvel[:, 0:3])
         sd = eng.sensordata
-        lay = self.layout.groups
 
-        def force(adrs: list[int]) -> np.ndarray:
-            idx = np.asarray(adrs)[:, None] + np.arange(3)[None, :]
-            return np.linalg.norm(sd[:, idx], axis=2)  # (n, len)
+        def force(idx: np.ndarray) -> np.ndarray:
+            f = sd[:, idx]  # (n, links, 3)
+            return np.sqrt(np.einsum("nlk,nlk->nl", f, f))
 
-        foot_f = force(lay["feet"])
-        link_each = {g: force(a) > LINK_CONTACT_N for g, a in lay.items() if g != "feet"}
-        link_any = {g: v.any(axis=1) for g, v in link_each.items()}
+        foot_f = force(self._foot_idx)
+        foot_c, foot_t = foot_f > FOOT_CONTACT_N, foot_f > LINK_CONTACT_N
+        if self._foot_link_idx is not None:  # feet or calves (SPEC §1)
+            leg_f = np.stack([force(i).max(axis=1) for i in self._foot_link_idx], axis=1)
+            foot_c |= leg_f > FOOT_CONTACT_N
+            foot_t |= leg_f > LINK_CONTACT_N
+        link_each, link_any = {}, {}
+        for g, links in self._link_idx.items():
+            per_geom = force(self._group_idx[g]) > LINK_CONTACT_N
+            link_any[g] = per_geom.any(axis=1)
+            link_each[g] = np.stack([force(i).max(axis=1) > LINK_CONTACT_N for i in links], axis=1)
         t = self.step_count * self.dt
-        if self.task.command == "trigger":
-            self.command = trigger_command(t - self.start_time)
         s = SimState(
             height=qpos[:, 2].copy(),
             rot=rot,
@@ -402,7 +574,7 @@ class StageEnv:
             q=qpos[:, self.qadr],
             qd=qvel[:, self.vadr],
             tau=eng.actuator_force.copy(),
-            foot_contact=foot_f > FOOT_CONTACT_N,
+            foot_contact=foot_c,
             foot_force=foot_f,
             link_contact=link_any,
             link_each=link_each,
@@ -416,12 +588,18 @@ class StageEnv:
             q_default=self.q0,
             q_min=self.q_min,
             q_max=self.q_max,
+            half_turned=self.half_turned,
+            foot_touch=foot_t,
         )
         self.state = s
         return s
 
     def _frame(self, s: SimState, ids: np.ndarray | slice) -> np.ndarray:
-        """One proprioceptive frame as the robot measures it (with observation noise)."""
+        """One proprioceptive frame as the robot measures it (with observation noise).
+
+        The joint encoders read q + motor_offset: the offset is a calibration error that the
+        PD law (torque = Kp (q* - (q + offset)) - Kd qd) and the policy both see.
+        """
         k = len(s.height[ids])
         r = self.rand
 
@@ -429,7 +607,7 @@ class StageEnv:
             return self.rng.uniform(p.lo, p.hi, shape) if p.enabled else 0.0
 
         g = s.gravity_b[ids] + noise(r.noise_gravity, (k, 3))
-        q = s.q[ids] - self.q0 + noise(r.noise_q, (k, self.J))
+        q = s.q[ids] + self.params["motor_offset"][ids] - self.q0 + noise(r.noise_q, (k, self.J))
         qd = s.qd[ids] + noise(r.noise_qd, (k, self.J))
         return np.concatenate([g, q, qd, self.last_action[ids], s.command[ids]], axis=1)
 
@@ -448,18 +626,22 @@ class StageEnv:
             self.hist_student[fresh] = frame[fresh][:, None]
         return self._pack(s, slice(None), self.hist_student)
 
+    def friction(self) -> np.ndarray:
+        """(n,) the floor-contact friction coefficient of each env (the model's own if off)."""
+        fr = self.params["friction"]
+        return np.where(np.isnan(fr), self._floor_mu, fr)
+
     def _pack(self, s: SimState, ids, hist: np.ndarray) -> dict[str, np.ndarray]:
         n_t = self.cfg.teacher_history
         k = hist.shape[0]
-        fr = self.params["friction"][ids]
-        fr = np.where(np.isnan(fr), self.nominal["geom_friction"][0, 0], fr)
+        touch = s.foot_touch if s.foot_touch is not None else s.foot_contact
         priv = np.concatenate(
             [
                 s.lin_vel[ids],
                 s.ang_vel[ids],
                 s.height[ids][:, None],
-                s.foot_contact[ids].astype(np.float64),
-                fr[:, None],
+                touch[ids].astype(np.float64),
+                self.friction()[ids][:, None],
                 self.params["restitution"][ids][:, None],
             ],
             axis=1,

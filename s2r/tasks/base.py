@@ -40,6 +40,10 @@ class SimState:
     q_default: np.ndarray  # (J,)
     q_min: np.ndarray
     q_max: np.ndarray
+    # (n,) bool: the half turn happened in this episode's turn stages (latched by the env)
+    half_turned: np.ndarray | None = None
+    # (n,F) bool: foot (or its calf) force > 1 N, the privileged-state contact
+    foot_touch: np.ndarray | None = None
 
     @property
     def gravity_b(self) -> np.ndarray:
@@ -106,6 +110,10 @@ class Task:
     turn_axis: int = 1  # body axis of the acrobatic rotation (0 x, 1 y)
     turn_sign: float = -1.0  # +1 or -1: the direction that counts as progress
     turn_stages: tuple[str, ...] = ()
+    # latched once per episode while in turn_stages; read by `half_turned()` terms
+    half_turn_when: Expr | None = None
+    # the stage whose entry triggers the command one-hot (default: the second stage)
+    trigger_stage: str | None = None
     description: str = ""
     extra: dict = field(default_factory=dict)
 
@@ -138,7 +146,34 @@ class Task:
         for st in self.turn_stages:
             if st not in names:
                 raise ValueError(f"{self.name}: turn stage {st!r} unknown")
+        if self.trigger_stage is not None and self.trigger_stage not in names:
+            raise ValueError(f"{self.name}: trigger stage {self.trigger_stage!r} unknown")
+        if self.half_turn_when is not None and not self.turn_stages:
+            raise ValueError(f"{self.name}: half_turn_when needs turn_stages to latch in")
         return self
+
+    @property
+    def trigger_index(self) -> int:
+        """Index of the stage whose entry is the command trigger."""
+        return (
+            self.stage_index(self.trigger_stage)
+            if self.trigger_stage
+            else min(1, len(self.stages) - 1)
+        )
+
+    def advance(self, stage: np.ndarray, s: SimState) -> tuple[np.ndarray, np.ndarray]:
+        """(new stage, moved): at most one transition per env, the first that holds in
+        declaration order among those leaving the env's current stage."""
+        new = stage.copy()
+        moved = np.zeros(len(stage), dtype=bool)
+        for tr in self.transitions:
+            cand = (stage == self.stage_index(tr.src)) & ~moved
+            if not cand.any():
+                continue
+            go = cand & (tr.when(s) > 0)
+            new[go] = self.stage_index(tr.dst)
+            moved |= go
+        return new, moved
 
     def stage_mask(self, stage: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
         idx = [self.stage_index(n) for n in names]
@@ -309,6 +344,18 @@ def half_turn(axis_fwd: int = 0) -> Expr:
     return Expr(
         f"{a}_B.z < 0 and z_B.z < 0", lambda s: (s.rot[:, 2, axis_fwd] < 0) & (s.rot[:, 2, 2] < 0)
     )
+
+
+def half_turned(when: Expr | None = None) -> Expr:
+    """The latched half turn of this episode: `when` (the task's half_turn_when) held once."""
+
+    def fn(s: SimState) -> np.ndarray:
+        if s.half_turned is None:
+            return np.zeros(len(s.height), dtype=bool)
+        return s.half_turned
+
+    text = f"half turn done ({when.text} held once)" if when is not None else "half turn done"
+    return Expr(text, fn)
 
 
 def turned(angle: float) -> Expr:

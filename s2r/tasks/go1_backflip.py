@@ -14,6 +14,7 @@ from .base import (
     feet_down,
     feet_up,
     half_turn,
+    half_turned,
     height_at_least,
     height_at_most,
     height_capped,
@@ -34,6 +35,7 @@ from .base import (
 
 STAGES = ("stand", "sit", "jump", "air", "land")
 STILL = ("stand", "sit", "land")
+HALF_TURN = half_turn()  # x_B and z_B both below horizontal
 
 
 def joint_costs(qd_max: float = 20.0, tau_max: float = 33.5) -> tuple[CostTerm, ...]:
@@ -53,7 +55,7 @@ TASK = Task(
         Transition("stand", "sit", after_start() & height_at_least(0.3)),
         Transition("sit", "jump", height_at_most(0.25) & feet_down(0.9)),
         Transition("jump", "air", feet_up(0.1)),
-        Transition("air", "land", half_turn() & any_foot_down()),
+        Transition("air", "land", half_turned(HALF_TURN) & any_foot_down()),
     ),
     rewards=(
         RewardTerm(
@@ -91,11 +93,13 @@ TASK = Task(
     ),
     episode_s=10.0,
     fail=link_contact(("base", "hip"))
-    | (in_stages(STAGES, ("air",)) & any_foot_down() & ~half_turn()),
+    | (in_stages(STAGES, ("air",)) & any_foot_down() & ~half_turned(HALF_TURN)),
     success=turned(1.75 * np.pi) & upright_within(0.8) & feet_down(0.75),
     command="trigger",
     turn_axis=1,
     turn_sign=-1.0,
     turn_stages=("jump", "air", "land"),
+    half_turn_when=HALF_TURN,
+    trigger_stage="sit",
     description="back-flip: sit, jump off the rear legs, turn backwards about body y, land",
 ).validate()

@@ -14,6 +14,7 @@ from .base import (
     feet_down,
     feet_up,
     half_turn,
+    half_turned,
     height_at_least,
     height_at_most,
     height_capped,
@@ -30,6 +31,8 @@ from .base import (
 )  # fmt: skip
 from .go1_backflip import STAGES, STILL, joint_costs
 
+HALF_TURN = half_turn(axis_fwd=1)  # y_B and z_B both below horizontal
+
 TASK = Task(
     name="go1-sideflip",
     robot="go1",
@@ -38,7 +41,7 @@ TASK = Task(
         Transition("stand", "sit", after_start() & height_at_least(0.3)),
         Transition("sit", "jump", height_at_most(0.25) & feet_down(0.9)),
         Transition("jump", "air", feet_up(0.1)),
-        Transition("air", "land", half_turn(axis_fwd=1) & any_foot_down()),
+        Transition("air", "land", half_turned(HALF_TURN) & any_foot_down()),
     ),
     rewards=(
         RewardTerm(
@@ -77,10 +80,12 @@ TASK = Task(
     ),
     episode_s=10.0,
     fail=link_contact(("base", "hip"))
-    | (in_stages(STAGES, ("air",)) & any_foot_down() & ~half_turn(axis_fwd=1)),
+    | (in_stages(STAGES, ("air",)) & any_foot_down() & ~half_turned(HALF_TURN)),
     success=turned(1.75 * np.pi) & upright_within(0.8) & feet_down(0.75),
     turn_axis=0,
     turn_sign=1.0,
     turn_stages=("jump", "air", "land"),
+    half_turn_when=HALF_TURN,
+    trigger_stage="sit",
     description="side-flip: jump off the left legs and turn right about body x, land",
 ).validate()

@@ -82,5 +82,6 @@ TASK = Task(
     turn_axis=0,
     turn_sign=1.0,
     turn_stages=ROLL + ("recover",),
+    trigger_stage="sit",
     description="side-roll: lie down, roll a full turn over the back about body x, stand up",
 ).validate()

@@ -14,6 +14,7 @@ from .base import (
     feet_down,
     feet_up,
     half_turn,
+    half_turned,
     height_at_least,
     height_at_most,
     height_capped,
@@ -34,6 +35,7 @@ from .base import (
 
 STAGES = ("stand", "sit", "jump", "air", "land")
 STILL = ("stand", "sit", "land")
+HALF_TURN = half_turn()  # x_B and z_B both below horizontal
 
 TASK = Task(
     name="h1-backflip",
@@ -45,7 +47,7 @@ TASK = Task(
         ),  # once: not again after the flip
         Transition("sit", "jump", height_at_most(0.7) & feet_down(1.0)),
         Transition("jump", "air", feet_up(0.5) & height_at_least(0.8)),
-        Transition("air", "land", half_turn() & any_foot_down()),
+        Transition("air", "land", half_turned(HALF_TURN) & any_foot_down()),
         Transition("land", "stand", stage_time_over(0.2)),
     ),
     rewards=(
@@ -80,10 +82,13 @@ TASK = Task(
         CostTerm("joint_torque", {s: torque_violation(300.0) for s in STAGES}, 0.025),
     ),
     episode_s=10.0,
-    fail=link_contact(("base",)) | (in_stages(STAGES, ("air",)) & any_foot_down() & ~half_turn()),
+    fail=link_contact(("base",))
+    | (in_stages(STAGES, ("air",)) & any_foot_down() & ~half_turned(HALF_TURN)),
     success=turned(1.75 * np.pi) & upright_within(0.8) & feet_down(0.5),
     turn_axis=1,
     turn_sign=-1.0,
     turn_stages=("jump", "air", "land", "stand"),
+    half_turn_when=HALF_TURN,
+    trigger_stage="sit",
     description="humanoid back-flip: crouch, jump, turn backwards about body y, land, stand",
 ).validate()
