@@ -26,9 +26,7 @@ _MOTOR_CMD = "Bffhhh12x"  # mode, q, dq, tau*256, Kp*32, Kd*16, reserve
 _MOTOR_STATE = "Bffhhffhb8x"  # mode, q, dq, ddq, tauEst*256, q_raw, dq_raw, ddq_raw, temp
 _IMU = "4f3f3f3fb"  # quaternion, gyroscope, accelerometer, rpy, temperature
 LOWCMD = struct.Struct("<" + _HEADER + _MOTOR_CMD * NUM_SLOTS + "B3s40sII")
-LOWSTATE = struct.Struct(
-    "<" + _HEADER + _IMU + _MOTOR_STATE * NUM_SLOTS + "24s4h4hI40sII"
-)
+LOWSTATE = struct.Struct("<" + _HEADER + _IMU + _MOTOR_STATE * NUM_SLOTS + "24s4h4hI40sII")
 assert LOWCMD.size == LOWCMD_SIZE and LOWSTATE.size == LOWSTATE_SIZE
 _NCMD, _NSTATE = 8 + 6 * NUM_SLOTS, 8 + 14 + 9 * NUM_SLOTS  # tuple index of the first bms field
 
@@ -47,7 +45,6 @@ def crc32_core(data: bytes) -> int:
 def _i16(x: float) -> int:
     v = int(x)  # C truncation toward zero
     return -32768 if v < -32768 else 32767 if v > 32767 else v
-
 
 
 @dataclass
