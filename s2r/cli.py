@@ -147,5 +147,10 @@ main.add_command(train_teacher_cmd)
 main.add_command(eval_cmd)
 main.add_command(distill_cmd)
 
+from hardware.cli import deploy_cmd, fake_robot_cmd  # noqa: E402
+
+main.add_command(deploy_cmd)
+main.add_command(fake_robot_cmd)
+
 if __name__ == "__main__":  # pragma: no cover
     main()
