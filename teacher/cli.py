@@ -163,3 +163,25 @@ def eval_cmd(
         click.echo(json.dumps(res))
     else:
         click.echo(json.dumps(res, indent=1))
+
+
+@click.command("plot-training")
+@click.option(
+    "--run",
+    "runs",
+    multiple=True,
+    required=True,
+    help="LABEL=DIR of a training run; repeat a label for seeds (e.g. comoppo=runs/a).",
+)
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="PNG to write.")
+def plot_training_cmd(runs, out) -> None:
+    """Stage fractions and success over training (the paper's Fig. 5), mean and spread."""
+    from teacher.plots import plot_training
+
+    groups: dict[str, list[str]] = {}
+    for spec in runs:
+        if "=" not in spec:
+            raise click.BadParameter(f"{spec!r}: expected LABEL=DIR", param_hint="--run")
+        label, path = spec.split("=", 1)
+        groups.setdefault(label, []).append(path)
+    click.echo(json.dumps(plot_training(groups, out), indent=1))
