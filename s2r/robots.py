@@ -166,12 +166,17 @@ def get_robot(name: str) -> RobotSpec:
 
 @dataclass(frozen=True)
 class ContactConfig:
-    """The contact model. The default is measured in docs/contact.md: ~4x the shipped speed."""
+    """The contact model; the default ('fast') and its measurements: docs/simulator.md.
+
+    iterations caps the Newton solver: landing impacts need up to 12-13 iterations to
+    converge, and with a cap of 4 an unconverged impact injects energy (blow-ups with the
+    restitution randomization); 20 converges and costs only where the solver needs it.
+    """
 
     cone: str = "pyramidal"  # 'pyramidal' | 'elliptic'
     impratio: float = 1.0
     foot_condim: int = 3
-    iterations: int = 4
+    iterations: int = 20
     ls_iterations: int = 8
     self_collision: bool = False
     timestep: float = 0.005
