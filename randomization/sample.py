@@ -124,11 +124,26 @@ def resample(
 
 
 def restitution_to_dampratio(e: np.ndarray) -> np.ndarray:
-    """The contact damping ratio whose bounce has coefficient of restitution e (e=0: ratio 1)."""
+    """The damping ratio of a linear spring-damper whose bounce has restitution e (e=0: 1)."""
     e = np.clip(np.asarray(e, dtype=np.float64), 1e-6, 0.999)
     log_e = np.log(e)
     zeta = -log_e / np.sqrt(math.pi**2 + log_e**2)
     return np.where(e <= 1e-6, 1.0, zeta)
+
+
+def restitution_solref(e: np.ndarray, timeconst: np.ndarray) -> np.ndarray:
+    """(..., 2) MuJoCo solref (timeconst', dampratio) for restitution e at the stiffness of
+    the nominal (timeconst, 1).
+
+    MuJoCo's contact spring has stiffness 1 / (timeconst^2 dampratio^2) and damping
+    2 / timeconst: lowering only dampratio would stiffen the contact (natural period below
+    the 5 ms step at dampratio < 0.06: bounces faster than the fall, energy from nowhere).
+    timeconst' = timeconst / dampratio keeps the natural frequency 1 / timeconst and sets
+    the damping ratio alone.
+    """
+    zeta = restitution_to_dampratio(e)
+    timeconst = np.asarray(timeconst, dtype=np.float64)
+    return np.stack(np.broadcast_arrays(timeconst / zeta, zeta), axis=-1)
 
 
 def model_fields(
@@ -152,7 +167,9 @@ def model_fields(
     fr[has, :, 0] = mu[has, None]
     out["geom_friction"] = fr
     sol = np.broadcast_to(nominal["geom_solref"], (n,) + nominal["geom_solref"].shape).copy()
-    sol[:, :, 1] = restitution_to_dampratio(params["restitution"][ids])[:, None]
+    std = nominal["geom_solref"][:, 0] > 0  # geoms in (timeconst, dampratio) form
+    e = params["restitution"][ids][:, None]
+    sol[:, std] = restitution_solref(e, nominal["geom_solref"][std, 0][None, :])
     out["geom_solref"] = sol
     mass = np.broadcast_to(nominal["body_mass"], (n,) + nominal["body_mass"].shape).copy()
     mass[:, base_body] += params["added_mass"][ids]
