@@ -190,7 +190,7 @@ class StageEnv:
         self.last_action = np.zeros((n, self.J))
         self.q_target = np.tile(self.q0, (n, 1))
         self.next_push = np.zeros(n)
-        self.global_time = 0.0
+        self.global_steps = 0  # control steps since creation (time without float drift)
         self._unstable = np.zeros(n, dtype=bool)
         nf = self.frame_dim
         self.hist_student = np.zeros((n, cfg.student_history, nf))
@@ -313,17 +313,24 @@ class StageEnv:
             -strength * self.kd * self.params["kd_factor"][ids][:, None]
         )
 
+    @property
+    def global_time(self) -> float:
+        """Simulated seconds since the env was made (the clock of 'global' items)."""
+        return self.global_steps * self.dt
+
     def _periodic_randomization(self) -> None:
-        t = self.step_count * self.dt
+        # times at the start of this control step; the epsilon absorbs float rounding
+        now = self.step_count * self.dt
+        t = now + 1e-9
         for dt, names, nxt in self._interval_groups:
             due = np.flatnonzero(t >= nxt)
             if len(due):
                 resample(self.rand, self.params, self.rng, due, names)
                 self._apply_params(due, names)
-                nxt[due] = t[due] + dt
+                nxt[due] = now[due] + dt
         for group in self._global_groups:
             dt, names, nxt = group
-            if self.global_time >= nxt:
+            if self.global_time + 1e-9 >= nxt:
                 everyone = np.arange(self.n)
                 resample(self.rand, self.params, self.rng, everyone, names)
                 self._apply_params(everyone, names)
@@ -333,7 +340,7 @@ class StageEnv:
             due = np.flatnonzero(t >= self.next_push)
             if len(due):
                 self.engine.qvel[due, 0:2] += self.rng.uniform(p.lo, p.hi, size=(len(due), 2))
-                self.next_push[due] = t[due] + p.interval_s
+                self.next_push[due] = now[due] + p.interval_s
 
     # ------------------------------------------------------------------ resets
     def reset_all(self) -> dict[str, np.ndarray]:
@@ -484,7 +491,7 @@ class StageEnv:
         unstable = self._unstable | ~np.isfinite(self.engine.qpos).all(axis=1)
         self.step_count += 1
         self.stage_steps += 1
-        self.global_time += self.dt
+        self.global_steps += 1
         self._fresh[:] = False
         s = self._sim_state()
         task = self.task
