@@ -249,6 +249,9 @@ def fake_robot_cmd(protocol, port, host, can_interface, channel, options, durati
     click.echo(f"fake Go1 listening on {where}", nl=True)
     sys.stdout.flush()
     if protocol == "udp":
+        from .timing import Priority
+
+        Priority("auto", 45).raise_()  # answer like a robot's real-time controller would
         server.serve(duration)
         server.sock.close()
         counters = server.counters()

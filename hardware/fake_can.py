@@ -21,6 +21,7 @@ from .imu import ImuReading, ImuSource, register_imu, unregister_imu
 from .mit import SPECIAL, FrameError, MotorRange, pack_reply, unpack_command
 from .mock import Imperfections, MockConfig, read_sim, sim_config
 from .sim import Go1Sim
+from .timing import Priority
 from .types import MODE_SERVO, JointCommand
 
 
@@ -30,9 +31,9 @@ class FakeMotorBus:
     def __init__(
         self, robot: RobotSpec, channel: str = "s2r-fake", interface: str = "virtual",
         cfg: MockConfig | None = None, motor_ids: list[int] | None = None,
-        motor_range: MotorRange | None = None, master_id: int = 0,
+        motor_range: MotorRange | None = None, master_id: int = 0, priority: str = "auto",
     ):  # fmt: skip
-        self.robot, self.channel = robot, channel
+        self.robot, self.channel, self.priority = robot, channel, priority
         self.cfg = cfg or MockConfig()
         self.sim = Go1Sim(robot, sim_config(self.cfg))
         self.link = Imperfections(self.cfg, robot, self.cfg.timestep)
@@ -116,6 +117,8 @@ class FakeMotorBus:
             return ImuReading(s.quat.copy(), s.gyro.copy(), s.acc.copy())
 
     def serve(self) -> None:
+        prio = Priority(self.priority, 45)  # answer like motor firmware: promptly
+        prio.raise_()
         while not self._stop.is_set():
             msg = self.bus.recv(timeout=0.05)
             if msg is not None:

@@ -203,6 +203,8 @@ class ControlLoop:
         work: list[float] = []
         ticker.start()
         t0 = ticker.t0
+        if writer is not None:  # the wall clock of t = 0 (log staleness checks)
+            writer.update_meta(t0_unix=time.time() - (time.perf_counter() - t0))
         k = -1
         while True:
             now = ticker.wait()

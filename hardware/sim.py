@@ -112,7 +112,10 @@ class Go1Sim:
         self.data.ctrl[:] = tau + kp * qd + kd * dqd
 
     def step(self, n: int = 1) -> None:
+        """n physics steps, then the sensors of the new state (mj_step leaves them one step
+        behind qpos: a reading must be of one instant)."""
         mujoco.mj_step(self.model, self.data, n)
+        mujoco.mj_forward(self.model, self.data)
         self.ticks += n
 
     # -------------------------------------------------------------- readings (true values)

@@ -18,12 +18,27 @@ BACKFLIP_STAGES = ["stand", "sit", "jump", "air", "land"]
 def go1_contract(history: int = 10, task: str = "go1-backflip") -> PolicyContract:
     frame, obs = expected_layouts(12, history)
     return PolicyContract(
-        robot="go1", task=task, kind="student", arch="mlp",
-        obs_dim=sum(s for _, s in obs), action_dim=12, obs_layout=obs, frame_layout=frame,
-        history=history, joint_names=list(GO1.joint_names), default_q=list(GO1.default_q),
-        kp=list(GO1.kp), kd=list(GO1.kd), action_scale=0.25, ema=0.5, control_dt=0.02,
-        physics_dt=0.005, action_lag_steps=6, command="trigger", stages=BACKFLIP_STAGES,
-    )  # fmt: skip
+        robot="go1",
+        task=task,
+        kind="student",
+        arch="mlp",
+        obs_dim=sum(s for _, s in obs),
+        action_dim=12,
+        obs_layout=obs,
+        frame_layout=frame,
+        history=history,
+        joint_names=list(GO1.joint_names),
+        default_q=list(GO1.default_q),
+        kp=list(GO1.kp),
+        kd=list(GO1.kd),
+        action_scale=0.25,
+        ema=0.5,
+        control_dt=0.02,
+        physics_dt=0.005,
+        action_lag_steps=6,
+        command="trigger",
+        stages=BACKFLIP_STAGES,
+    )
 
 
 def write_test_policy(path, scale: float = 0.0, seed: int = 0) -> str:

@@ -24,8 +24,9 @@ def run(tmp_path, faults=(), policy=None, duration=0.5, **safety):
     d = make_driver("mock", GO1, faults=tuple(faults))
     scfg = SafetyConfig(standup_ticks=50, **safety)
     safe = SafeDriver(d, GO1, scfg)
-    lcfg = LoopConfig(duration=duration, damping_s=0.02, settle_s=0.04, exit_damping_s=0.05,
-                      trigger_after=None)  # fmt: skip
+    lcfg = LoopConfig(
+        duration=duration, damping_s=0.02, settle_s=0.04, exit_damping_s=0.05, trigger_after=None
+    )
     loop = ControlLoop(safe, policy or PyPolicy(), GO1, lcfg, log_dir=str(tmp_path / "log"))
     return loop.run(), d, read_log(tmp_path / "log")
 

@@ -16,9 +16,15 @@ Q0 = np.asarray(GO1.default_q)
 
 
 def state(q=None, **kw) -> RobotState:
-    base = dict(q=Q0.copy() if q is None else np.asarray(q, float), dq=np.zeros(12),
-                tau_est=np.zeros(12), quat=np.array([1.0, 0, 0, 0]), gyro=np.zeros(3),
-                acc=np.array([0, 0, 9.81]), foot_force=np.zeros(4))  # fmt: skip
+    base = dict(
+        q=Q0.copy() if q is None else np.asarray(q, float),
+        dq=np.zeros(12),
+        tau_est=np.zeros(12),
+        quat=np.array([1.0, 0, 0, 0]),
+        gyro=np.zeros(3),
+        acc=np.array([0, 0, 9.81]),
+        foot_force=np.zeros(4),
+    )
     base.update(kw)
     return RobotState(**base)
 

@@ -38,8 +38,9 @@ def _cmd(**kw) -> bytes:
 def test_sizes() -> None:
     assert w.LOWCMD.size == 614 and w.LOWSTATE.size == 807
     assert len(_cmd()) == 614
-    s = w.encode_lowstate(np.zeros(12), np.zeros(12), np.zeros(12), [1, 0, 0, 0], [0] * 3,
-                          [0] * 3, [0] * 4, 0)  # fmt: skip
+    s = w.encode_lowstate(
+        np.zeros(12), np.zeros(12), np.zeros(12), [1, 0, 0, 0], [0] * 3, [0] * 3, [0] * 4, 0
+    )
     assert len(s) == 807
 
 
@@ -90,8 +91,9 @@ def test_lowstate_layout_roundtrip() -> None:
     q, dq, tau = rng.normal(size=(3, 12))
     quat = np.array([0.9, 0.1, -0.2, 0.3])
     remote = w.encode_remote(0b1000000100, [0.5, -0.25, 0.125, 1.0, -1.0])
-    pkt = w.encode_lowstate(q, dq, tau, quat, [1, 2, 3], [4, 5, 6], [10, 20, 30, 40.6], 123456,
-                            remote=remote)  # fmt: skip
+    pkt = w.encode_lowstate(
+        q, dq, tau, quat, [1, 2, 3], [4, 5, 6], [10, 20, 30, 40.6], 123456, remote=remote
+    )
     assert struct.unpack_from("<4f", pkt, 22) == pytest.approx(tuple(quat), rel=1e-6)
     assert struct.unpack_from("<B", pkt, 75)[0] == 0x0A
     assert struct.unpack_from("<f", pkt, 76)[0] == pytest.approx(q[0], rel=1e-6)
