@@ -85,7 +85,10 @@ class CanDriver(Driver):
     def connect(self) -> None:
         c = self.config
         kw = {} if c.interface == "virtual" else {"bitrate": c.bitrate}
-        self.bus = can.Bus(interface=c.interface, channel=c.channel, **kw)
+        try:
+            self.bus = can.Bus(interface=c.interface, channel=c.channel, **kw)
+        except (can.CanError, OSError, ImportError) as e:
+            raise DriverError(f"cannot open CAN {c.interface}:{c.channel}: {e}") from e
         self.imu = make_imu(c.imu)
         missing = [mid for mid in self.ids if not self._special(mid, ENTER_MOTOR_MODE)]
         if missing:

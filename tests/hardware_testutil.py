@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import onnx
@@ -13,6 +14,14 @@ from s2r.contract import PolicyContract
 from s2r.robots import GO1
 
 BACKFLIP_STAGES = ["stand", "sit", "jump", "air", "land"]
+COMMITTED_STUDENT = Path(__file__).resolve().parents[1] / "exported" / "go1-backflip-student.onnx"
+
+
+def deploy_policy(tmp_path) -> str:
+    """The committed student once it exists, else a small test policy."""
+    if COMMITTED_STUDENT.is_file():
+        return str(COMMITTED_STUDENT)
+    return write_test_policy(tmp_path / "p.onnx", scale=0.3)
 
 
 def go1_contract(history: int = 10, task: str = "go1-backflip") -> PolicyContract:

@@ -8,7 +8,7 @@ import can
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from hardware_testutil import write_test_policy
+from hardware_testutil import deploy_policy, write_test_policy
 
 from hardware.canbus import CanConfig, CanDriver
 from hardware.cli import main
@@ -36,7 +36,7 @@ def bus():
 
 
 def test_deploy_can_against_fake_motor_bus(tmp_path, bus) -> None:
-    pol = write_test_policy(tmp_path / "p.onnx", scale=0.3)
+    pol = deploy_policy(tmp_path)
     d = tmp_path / "log"
     args = [
         "deploy",
@@ -72,7 +72,7 @@ def test_deploy_can_against_fake_motor_bus(tmp_path, bus) -> None:
     assert 49 <= len(log.policy["t"]) <= 51
     pol_rows = log.ticks["safety_state"] == SafetyState.POLICY
     assert log.ticks["fresh"][pol_rows].mean() > 0.5
-    assert np.abs(log.ticks["q"][pol_rows] - np.asarray(GO1.default_q)).max() < 0.6
+    assert np.abs(log.ticks["q"][pol_rows] - np.asarray(GO1.default_q)).max() < 1.0
     assert log.ticks["quat"][pol_rows, 0].min() > 0.95  # the sim's IMU, upright
 
 

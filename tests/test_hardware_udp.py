@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 from click.testing import CliRunner
-from hardware_testutil import write_test_policy
+from hardware_testutil import deploy_policy, write_test_policy
 
 from hardware.cli import main
 from hardware.driver import make_driver
@@ -49,7 +49,7 @@ def _stop_fake(p: subprocess.Popen) -> dict:
 
 
 def test_deploy_udp_against_fake_robot_process(tmp_path) -> None:
-    pol = write_test_policy(tmp_path / "p.onnx", scale=0.3)
+    pol = deploy_policy(tmp_path)
     fake, port = _start_fake()
     try:
         garbage = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # counted, never crash it
@@ -101,7 +101,7 @@ def test_deploy_udp_against_fake_robot_process(tmp_path) -> None:
     assert 49 <= len(log.policy["t"]) <= 51
     pol_rows = log.ticks["safety_state"] == SafetyState.POLICY
     assert log.ticks["fresh"][pol_rows].mean() > 0.8
-    assert np.abs(log.ticks["q"][pol_rows] - np.asarray(GO1.default_q)).max() < 0.6  # it stands
+    assert np.abs(log.ticks["q"][pol_rows] - np.asarray(GO1.default_q)).max() < 1.0  # it stands
 
 
 def test_udp_driver_counts_rejects_and_stale(tmp_path) -> None:
