@@ -127,3 +127,22 @@ def test_power_over_limit(tmp_path, ticks: int) -> None:
     damped_after_trip(log)
     first = int(np.flatnonzero(log.ticks["faults"])[0])
     assert log.ticks["tick"][first] - d.faults.onset_ticks["power"] == 5
+
+
+def test_remote_trigger_button_starts_the_airborne_window(tmp_path) -> None:
+    d = make_driver("mock", GO1, faults=(f"button@{FAULT_T}=A",))
+    safe = SafeDriver(d, GO1, SafetyConfig(standup_ticks=50))
+    lcfg = LoopConfig(
+        duration=0.4, damping_s=0.02, settle_s=0.04, exit_damping_s=0.02, trigger_after=None
+    )
+    res = ControlLoop(safe, PyPolicy(), GO1, lcfg, log_dir=str(tmp_path / "log")).run()
+    log = read_log(tmp_path / "log")
+    assert res.reason == "duration"
+    onset = d.faults.onset_ticks["button"]
+    assert res.trigger_tick is not None and log.meta["trigger"]["tick"] == res.trigger_tick
+    row = int(np.flatnonzero(log.ticks["tick"] == res.trigger_tick)[0])
+    assert log.ticks["tick"][row] - onset <= 1  # the tick its reading arrived
+    assert safe.suspend_until > 1.4 + d.faults.onsets["button"]  # go1-backflip: 1.5 s
+    P = log.policy
+    assert (P["command"][P["tick"] < res.trigger_tick] == [1, 0, 0]).all()
+    assert (P["command"][P["tick"] >= res.trigger_tick][:10] == [0, 1, 0]).all()

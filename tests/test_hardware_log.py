@@ -125,3 +125,44 @@ def test_crash_mid_run_loses_at_most_a_second(tmp_path) -> None:
     assert (np.diff(ticks) == 1).all() and ticks[0] == 0
     assert t_kill - t0 - log.ticks["t"][-1] <= 1.0
     assert len(log.policy["t"]) >= 1
+
+
+def test_ctrl_c_is_an_estop_with_a_clean_exit(tmp_path) -> None:
+    pol = write_test_policy(tmp_path / "p.onnx")
+    d = tmp_path / "log"
+    cmd = [
+        sys.executable,
+        "-m",
+        "hardware.cli",
+        "deploy",
+        "--backend",
+        "mock",
+        "--policy",
+        pol,
+        "--duration",
+        "30",
+        "--log",
+        str(d),
+        "--standup-ticks",
+        "100",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.time() + 30
+        while time.time() < deadline and not (
+            (d / "meta.json").is_file() and "t0_unix" in (d / "meta.json").read_text()
+        ):
+            time.sleep(0.05)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert "end: estop (ESTOP_SIGNAL: SIGINT)" in out and "jitter p50" in out
+    log = read_log(d)
+    assert not log.truncated and log.meta["end"]["reason"] == "estop"
+    assert log.meta["end"]["time_to_damping_s"] < 0.003
+    est = log.ticks["safety_state"] == 5
+    assert est[-1] and (log.ticks["kp"][est] == 0).all()
