@@ -146,7 +146,7 @@ class ControlLoop:
             state = [nan]
         else:
             state = [s.q, s.dq, s.tau_est, s.quat, s.gyro, s.acc, s.foot_force]
-        row = [t, k, int(self.safe.state), int(self.safe.faults), int(fresh), *state,
+        row = [t, k, int(self.safe.sent_state), int(self.safe.sent_faults), int(fresh), *state,
                cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau_ff]  # fmt: skip
         if self.truth:
             ex = s.extra if s is not None else {}

@@ -116,6 +116,7 @@ class SafeDriver:
         self.t_trip: float | None = None  # when a fault or e-stop latched
         self.t_damping: float | None = None  # first damping command sent after that
         self.events: list[tuple[float, str, str]] = []
+        self.sent_state, self.sent_faults = self.state, self.faults
         self._damp = JointCommand.damping(self.J, cfg.damping_kd)
 
     # ---------------------------------------------------------------- lifecycle
@@ -251,8 +252,10 @@ class SafeDriver:
         return JointCommand.position(q, self.cfg.standup_kp, self.cfg.standup_kd)
 
     def command_for(self, desired: JointCommand | None) -> JointCommand:
-        """What the current state sends, given the policy's desired command."""
+        """What the current state sends, given the policy's desired command. The state it was
+        decided in is kept in `sent_state`/`sent_faults` (a signal may change `state` later)."""
         st = self.state
+        self.sent_state, self.sent_faults = st, self.faults
         if st == SafetyState.STANDUP:
             return self.clamp(self._ramp())
         if st == SafetyState.STANDING:
@@ -265,6 +268,7 @@ class SafeDriver:
             parts = (desired.q, desired.dq, desired.kp, desired.kd, desired.tau_ff)
             if not all(np.isfinite(p).all() for p in parts):
                 self.trip(Fault.NONFINITE_COMMAND, "NaN or inf in the policy command")
+                self.sent_state, self.sent_faults = self.state, self.faults
                 return self._damp
             return self.clamp(desired)
         return self._damp
@@ -282,6 +286,7 @@ class SafeDriver:
         except Exception as e:
             self.trip(Fault.DRIVER_ERROR, repr(e))
             cmd = self._damp
+            self.sent_state, self.sent_faults = self.state, self.faults
             try:
                 self.driver.send(cmd)
             except Exception:
