@@ -141,11 +141,12 @@ def export_onnx_cmd(checkpoint, out, tol) -> None:
 
 
 from student.cli import distill_cmd  # noqa: E402
-from teacher.cli import eval_cmd, train_teacher_cmd  # noqa: E402
+from teacher.cli import eval_cmd, plot_training_cmd, train_teacher_cmd  # noqa: E402
 
 main.add_command(train_teacher_cmd)
 main.add_command(eval_cmd)
 main.add_command(distill_cmd)
+main.add_command(plot_training_cmd)
 
 from hardware.cli import deploy_cmd, fake_robot_cmd  # noqa: E402
 

@@ -7,7 +7,6 @@ import sys
 
 import click
 
-from teacher.checkpoint import CheckpointError
 
 
 @click.command("distill")
@@ -89,6 +88,7 @@ def distill_cmd(
     """
     from randomization.config import RandomizationError, load_randomization
     from student.distill import DistillConfig, distill
+    from teacher.checkpoint import CheckpointError
 
     if resume_dir is None and (teacher_path is None or out is None):
         raise click.UsageError("give --teacher and --out, or --resume DIR")

@@ -7,7 +7,6 @@ import sys
 
 import click
 
-from teacher.checkpoint import CheckpointError
 
 
 @click.command("train-teacher")
@@ -91,6 +90,8 @@ def train_teacher_cmd(
         raise click.BadParameter(str(e), param_hint="--randomization") from None
     acfg = AlgoConfig.released(algo) if released_hparams else AlgoConfig(algo=algo)
     ecfg = EnvConfig(task=task, num_envs=envs, nthread=threads, seed=seed)
+    from teacher.checkpoint import CheckpointError
+
     try:
         res = train_teacher(
             resume_dir or out,
@@ -146,6 +147,7 @@ def eval_cmd(
 ) -> None:
     """Evaluate a teacher or student: success rate, stage fractions, constraints, returns."""
     from randomization.config import RandomizationError, load_randomization
+    from teacher.checkpoint import CheckpointError
     from teacher.evaluate import evaluate
 
     try:
