@@ -59,7 +59,7 @@ def rollout_episodes(
     )
     for _ in range(env.max_steps + 1):
         obs, _, _, done, info = env.step(policy(obs))
-        if trace is not None and not finished[record_env]:
+        if trace is not None and not finished[record_env] and not done[record_env]:
             s = env.state
             k = record_env
             trace["t"].append(float(len(trace["t"]) * env.dt))
