@@ -14,6 +14,7 @@ step of the control period.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import mujoco
@@ -37,6 +38,8 @@ LINK_CONTACT_N = 1.0
 FRAME_HISTORY_TEACHER = 3
 FRAME_HISTORY_STUDENT = 10
 TRIGGER_WINDOW_S = 0.2
+# SimState fields that are not per-env rows
+_SHARED_STATE_FIELDS = ("robot", "q_default", "q_min", "q_max")
 # model fields that mj_setConst reads: writing them needs a set_const
 _SETCONST_ITEMS = ("added_mass", "com_offset")
 
@@ -56,6 +59,14 @@ class EnvConfig:
     seed: int = 0
     teacher_history: int = FRAME_HISTORY_TEACHER
     student_history: int = FRAME_HISTORY_STUDENT
+
+
+def _zero(term) -> float:
+    return 0.0
+
+
+def _threshold(term) -> float:
+    return term.threshold
 
 
 def quat_to_rot(quat: np.ndarray) -> np.ndarray:
@@ -137,19 +148,7 @@ class StageEnv:
         self.J = self.robot.num_joints
         self.qadr, self.vadr = joint_addresses(self.model, self.robot)
         self.layout = sensor_layout(self.model, self.robot)
-        self._foot_idx = self._force_index(self.layout.groups["feet"])
-        fg = self.robot.foot_link_group
-        self._foot_link_idx = (
-            [self._force_index(adrs) for adrs in self.layout.links[fg]] if fg else None
-        )
-        self._group_idx = {
-            g: self._force_index(a) for g, a in self.layout.groups.items() if g != "feet"
-        }
-        self._link_idx = {
-            g: [self._force_index(a) for a in links]
-            for g, links in self.layout.links.items()
-            if g != "feet"
-        }
+        self._contact_index()
         self._floor_geoms = self._collision_geoms()
         self.nominal = {
             "geom_friction": self.model.geom_friction.copy(),
@@ -193,7 +192,8 @@ class StageEnv:
         self.global_steps = 0  # control steps since creation (time without float drift)
         self._unstable = np.zeros(n, dtype=bool)
         nf = self.frame_dim
-        self.hist_student = np.zeros((n, cfg.student_history, nf))
+        # newest frame first, float32 as observed (the policy's input type)
+        self.hist_student = np.zeros((n, cfg.student_history, nf), dtype=np.float32)
         self.stats = EpisodeStats(
             n, len(self.task.stages), self.task.num_rewards, self.task.num_costs
         )
@@ -502,8 +502,9 @@ class StageEnv:
             self.turn += in_turn * task.turn_sign * s.ang_vel[:, task.turn_axis] * self.dt
             if task.half_turn_when is not None:
                 self.half_turned |= in_turn & (task.half_turn_when(s) > 0)
-        rewards = evaluate_stagewise(task.rewards, self.stage, s, task.stages, lambda t: 0.0)
-        costs = evaluate_stagewise(task.costs, self.stage, s, task.stages, lambda t: t.threshold)
+        cache: dict = {}  # formulas shared by terms are evaluated once per step
+        rewards = evaluate_stagewise(task.rewards, self.stage, s, task.stages, _zero, cache)
+        costs = evaluate_stagewise(task.costs, self.stage, s, task.stages, _threshold, cache)
         failed = (task.fail(s) > 0) | unstable
         prev_stage = self.stage.copy()
         self._advance(s)
@@ -526,7 +527,7 @@ class StageEnv:
             # the terminal observation, for bootstrapping time-outs
             info["terminal_obs"] = self.observe(ids)
             self._reset(ids)
-            self._sim_state()
+            self._refresh_state(ids)
         obs = self.observe()
         return obs, rewards, costs, done, info
 
@@ -547,32 +548,51 @@ class StageEnv:
         s.command = self.command
 
     # ------------------------------------------------------------------ state/obs
-    def _force_index(self, adrs: list[int]) -> np.ndarray:
-        return np.asarray(adrs, dtype=np.int64).reshape(-1, 1) + np.arange(3)
+    def _contact_index(self) -> None:
+        """Columns of the per-sensor force norms for feet, calves, groups and their links."""
+        m, lay = self.model, self.layout
+        if not ((m.sensor_dim == 3).all() and (m.sensor_adr == 3 * np.arange(m.nsensor)).all()):
+            raise ValueError("expected only 3-D contact force sensors in the training model")
 
-    def _sim_state(self) -> SimState:
+        def cols(adrs) -> np.ndarray:
+            return np.asarray(adrs, dtype=np.int64) // 3
+
+        def per_link(links: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:
+            """Concatenated columns and each link's start, for a max per link (reduceat)."""
+            order = np.concatenate([cols(a) for a in links])
+            starts = np.cumsum([0] + [len(a) for a in links[:-1]])
+            return order, starts
+
+        self._feet_cols = cols(lay.groups["feet"])
+        fg = self.robot.foot_link_group
+        self._foot_link_cols = per_link(lay.links[fg]) if fg else None
+        self._group_cols = {g: cols(a) for g, a in lay.groups.items() if g != "feet"}
+        self._link_cols = {g: per_link(v) for g, v in lay.links.items() if g != "feet"}
+
+    def _sim_state(self, ids: np.ndarray | None = None) -> SimState:
+        """The batched state of all envs (kept as self.state), or of envs `ids` only."""
         eng = self.engine
-        qpos, qvel = eng.qpos, eng.qvel
+        sel = slice(None) if ids is None else ids
+        qpos, qvel = eng.qpos[sel], eng.qvel[sel]
         rot = quat_to_rot(qpos[:, 3:7])
         lin_body = np.einsum("nji,nj->ni", rot, qvel[:, 0:3])
-        sd = eng.sensordata
+        sd = eng.sensordata[sel].reshape(len(qpos), -1, 3)
+        f = np.sqrt(np.einsum("nck,nck->nc", sd, sd))  # (n, sensors) contact force norms
 
-        def force(idx: np.ndarray) -> np.ndarray:
-            f = sd[:, idx]  # (n, links, 3)
-            return np.sqrt(np.einsum("nlk,nlk->nl", f, f))
+        def link_max(order_starts) -> np.ndarray:
+            order, starts = order_starts
+            return np.maximum.reduceat(f[:, order], starts, axis=1)
 
-        foot_f = force(self._foot_idx)
+        foot_f = f[:, self._feet_cols]
         foot_c, foot_t = foot_f > FOOT_CONTACT_N, foot_f > LINK_CONTACT_N
-        if self._foot_link_idx is not None:  # feet or calves (SPEC §1)
-            leg_f = np.stack([force(i).max(axis=1) for i in self._foot_link_idx], axis=1)
+        if self._foot_link_cols is not None:  # feet or calves (SPEC §1)
+            leg_f = link_max(self._foot_link_cols)
             foot_c |= leg_f > FOOT_CONTACT_N
             foot_t |= leg_f > LINK_CONTACT_N
-        link_each, link_any = {}, {}
-        for g, links in self._link_idx.items():
-            per_geom = force(self._group_idx[g]) > LINK_CONTACT_N
-            link_any[g] = per_geom.any(axis=1)
-            link_each[g] = np.stack([force(i).max(axis=1) > LINK_CONTACT_N for i in links], axis=1)
-        t = self.step_count * self.dt
+        link_any = {g: (f[:, c] > LINK_CONTACT_N).any(axis=1) for g, c in self._group_cols.items()}
+        link_each = {g: link_max(v) > LINK_CONTACT_N for g, v in self._link_cols.items()}
+        t = self.step_count[sel] * self.dt
+        sub = ids is not None
         s = SimState(
             height=qpos[:, 2].copy(),
             rot=rot,
@@ -580,26 +600,40 @@ class StageEnv:
             ang_vel=qvel[:, 3:6].copy(),
             q=qpos[:, self.qadr],
             qd=qvel[:, self.vadr],
-            tau=eng.actuator_force.copy(),
+            tau=eng.actuator_force[sel].copy(),
             foot_contact=foot_c,
             foot_force=foot_f,
             link_contact=link_any,
             link_each=link_each,
             t=t,
-            stage=self.stage,
-            stage_time=self.stage_steps * self.dt,
-            start_time=self.start_time,
-            turn=self.turn,
-            command=self.command,
+            stage=self.stage[sel] if sub else self.stage,
+            stage_time=self.stage_steps[sel] * self.dt,
+            start_time=self.start_time[sel] if sub else self.start_time,
+            turn=self.turn[sel] if sub else self.turn,
+            command=self.command[sel] if sub else self.command,
             robot=self.robot,
             q_default=self.q0,
             q_min=self.q_min,
             q_max=self.q_max,
-            half_turned=self.half_turned,
+            half_turned=self.half_turned[sel] if sub else self.half_turned,
             foot_touch=foot_t,
         )
-        self.state = s
+        if not sub:
+            self.state = s
         return s
+
+    def _refresh_state(self, ids: np.ndarray) -> None:
+        """Recompute self.state for envs `ids` only (after their reset)."""
+        full, part = self.state, self._sim_state(ids)
+        for f in dataclasses.fields(SimState):
+            if f.name in _SHARED_STATE_FIELDS:
+                continue
+            new = getattr(part, f.name)
+            if isinstance(new, dict):
+                for g, v in new.items():
+                    getattr(full, f.name)[g][ids] = v
+            else:  # every other field is an (n, ...) array of its own
+                getattr(full, f.name)[ids] = new
 
     def _frame(self, s: SimState, ids: np.ndarray | slice) -> np.ndarray:
         """One proprioceptive frame as the robot measures it (with observation noise).
@@ -653,11 +687,15 @@ class StageEnv:
             ],
             axis=1,
         )
-        onehot = np.zeros((k, len(self.task.stages)))
+        onehot = np.zeros((k, len(self.task.stages)), dtype=np.float32)
         onehot[np.arange(k), s.stage[ids]] = 1.0
-        teacher = np.concatenate([hist[:, :n_t].reshape(k, -1), priv, onehot], axis=1)
+        teacher = np.concatenate(
+            [hist[:, :n_t].reshape(k, -1), priv, onehot], axis=1, dtype=np.float32
+        )
         student = hist.reshape(k, -1)
-        return {"teacher": teacher.astype(np.float32), "student": student.astype(np.float32)}
+        if np.shares_memory(student, self.hist_student):
+            student = student.copy()  # the caller keeps it; the history moves on
+        return {"teacher": teacher, "student": student}
 
 
 class EpisodeStats:

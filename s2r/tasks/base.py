@@ -7,6 +7,7 @@ Nothing here loops over environments.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -186,17 +187,44 @@ def evaluate_stagewise(
     s: SimState,
     stages: tuple[str, ...],
     missing: Callable[[object], float],
+    cache: dict | None = None,
 ) -> np.ndarray:
-    """(n, len(terms)) values: each env gets its own stage's formula of each term."""
+    """(n, len(terms)) values: each env gets its own stage's formula of each term.
+
+    A formula object used by several stages or terms is evaluated once per call (or once per
+    `cache`, a dict the caller may share between calls with the same state and stages); the
+    term library returns one object per distinct formula.
+    """
+    cache = {} if cache is None else cache
+    masks: dict[str, np.ndarray] = cache.setdefault("__masks__", {})
     out = np.empty((len(stage), len(terms)))
     for k, term in enumerate(terms):
         col = np.full(len(stage), missing(term), dtype=np.float64)
         for st_name, expr in term.per_stage.items():
-            mask = stage == stages.index(st_name)
+            mask = masks.get(st_name)
+            if mask is None:
+                mask = masks[st_name] = stage == stages.index(st_name)
             if mask.any():
-                col[mask] = expr(s)[mask]
+                val = cache.get(id(expr))
+                if val is None:
+                    val = cache[id(expr)] = expr(s)
+                col[mask] = val[mask]
         out[:, k] = col
     return out
+
+
+def _memo(fn):
+    """One Expr object per distinct call of a term constructor (unhashable args: no cache)."""
+    cached = functools.lru_cache(maxsize=None)(fn)
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kw):
+        try:
+            return cached(*args, **kw)
+        except TypeError:
+            return fn(*args, **kw)
+
+    return wrapper
 
 
 # ---------------------------------------------------------------- term library
@@ -204,18 +232,22 @@ def _angle_to_world_z(s: SimState, axis: int) -> np.ndarray:
     return np.arccos(np.clip(s.rot[:, 2, axis], -1.0, 1.0))
 
 
+@_memo
 def height_near(target: float) -> Expr:
     return Expr(f"-|p_z - {target}|", lambda s: -np.abs(s.height - target))
 
 
+@_memo
 def height_capped(cap: float) -> Expr:
     return Expr(f"1[p_z <= {cap}] * p_z", lambda s: (s.height <= cap) * s.height)
 
 
+@_memo
 def upright() -> Expr:
     return Expr("-angle(z_B, z_W)", lambda s: -_angle_to_world_z(s, 2))
 
 
+@_memo
 def axis_horizontal(axis: int) -> Expr:
     a = "xyz"[axis]
     return Expr(
@@ -223,6 +255,7 @@ def axis_horizontal(axis: int) -> Expr:
     )
 
 
+@_memo
 def still() -> Expr:
     return Expr(
         "-(v_x^2 + v_y^2 + w_z^2)",
@@ -230,6 +263,7 @@ def still() -> Expr:
     )
 
 
+@_memo
 def spin(axis: int, sign: float, until_turn: float = 2 * np.pi) -> Expr:
     a = "xyz"[axis]
     sg = "-" if sign < 0 else "+"
@@ -238,22 +272,26 @@ def spin(axis: int, sign: float, until_turn: float = 2 * np.pi) -> Expr:
     )
 
 
+@_memo
 def turn_progress(total: float) -> Expr:
     return Expr(
         f"min(turn, {total:.2f}) / {total:.2f}", lambda s: np.minimum(s.turn, total) / total
     )
 
 
+@_memo
 def energy() -> Expr:
     return Expr("-mean_j tau_j^2", lambda s: -np.mean(s.tau**2, axis=1))
 
 
+@_memo
 def style() -> Expr:
     return Expr(
         "-mean_j (q_j - q_default_j)^2", lambda s: -np.mean((s.q - s.q_default) ** 2, axis=1)
     )
 
 
+@_memo
 def track_velocity() -> Expr:
     return Expr(
         "-(|v_xy - v*_xy|^2 + (w_z - w*_z)^2)",
@@ -266,6 +304,7 @@ def track_velocity() -> Expr:
     )
 
 
+@_memo
 def pitch_near(angle: float) -> Expr:
     """Nose-down pitch target: x_B's angle below horizontal close to `angle`."""
     return Expr(
@@ -274,21 +313,25 @@ def pitch_near(angle: float) -> Expr:
     )
 
 
+@_memo
 def inverted() -> Expr:
     return Expr("-angle(z_B, -z_W)", lambda s: -(np.pi - _angle_to_world_z(s, 2)))
 
 
 # costs
+@_memo
 def rear_feet_off(rear: tuple[int, ...]) -> Expr:
     r = list(rear)
     return Expr("1 - mean(rear foot contact)", lambda s: 1.0 - s.foot_contact[:, r].mean(axis=1))
 
 
+@_memo
 def feet_off(feet: tuple[int, ...], text: str) -> Expr:
     f = list(feet)
     return Expr(text, lambda s: s.foot_contact[:, f].mean(axis=1))
 
 
+@_memo
 def link_contact(groups: tuple[str, ...]) -> Expr:
     return Expr(
         f"1[{'|'.join(groups)} contact]",
@@ -296,6 +339,7 @@ def link_contact(groups: tuple[str, ...]) -> Expr:
     )
 
 
+@_memo
 def joint_pos_violation() -> Expr:
     return Expr(
         "mean_j 1[q_j outside [q_min, q_max]]",
@@ -303,27 +347,33 @@ def joint_pos_violation() -> Expr:
     )
 
 
+@_memo
 def joint_vel_violation(limit: float) -> Expr:
     return Expr(f"mean_j 1[|qd_j| > {limit}]", lambda s: (np.abs(s.qd) > limit).mean(axis=1))
 
 
+@_memo
 def torque_violation(limit: float) -> Expr:
     return Expr(f"mean_j 1[|tau_j| > {limit}]", lambda s: (np.abs(s.tau) > limit).mean(axis=1))
 
 
 # conditions
+@_memo
 def after_start() -> Expr:
     return Expr("t > start_time", lambda s: s.t > s.start_time)
 
 
+@_memo
 def height_at_least(h: float) -> Expr:
     return Expr(f"p_z >= {h}", lambda s: s.height >= h)
 
 
+@_memo
 def height_at_most(h: float) -> Expr:
     return Expr(f"p_z <= {h}", lambda s: s.height <= h)
 
 
+@_memo
 def feet_down(frac: float, feet: tuple[int, ...] | None = None) -> Expr:
     sel = slice(None) if feet is None else list(feet)
     return Expr(
@@ -331,14 +381,17 @@ def feet_down(frac: float, feet: tuple[int, ...] | None = None) -> Expr:
     )
 
 
+@_memo
 def feet_up(frac: float) -> Expr:
     return Expr(f"mean(foot contact) < {frac}", lambda s: s.foot_contact.mean(axis=1) < frac)
 
 
+@_memo
 def any_foot_down() -> Expr:
     return Expr("any foot contact", lambda s: s.foot_contact.any(axis=1))
 
 
+@_memo
 def half_turn(axis_fwd: int = 0) -> Expr:
     a = "xyz"[axis_fwd]
     return Expr(
@@ -346,6 +399,7 @@ def half_turn(axis_fwd: int = 0) -> Expr:
     )
 
 
+@_memo
 def half_turned(when: Expr | None = None) -> Expr:
     """The latched half turn of this episode: `when` (the task's half_turn_when) held once."""
 
@@ -358,36 +412,44 @@ def half_turned(when: Expr | None = None) -> Expr:
     return Expr(text, fn)
 
 
+@_memo
 def turned(angle: float) -> Expr:
     return Expr(f"turn >= {angle:.2f}", lambda s: s.turn >= angle)
 
 
+@_memo
 def upside_down() -> Expr:
     return Expr("z_B.z < 0", lambda s: s.rot[:, 2, 2] < 0)
 
 
+@_memo
 def upright_within(cos_min: float) -> Expr:
     return Expr(f"z_B.z >= {cos_min}", lambda s: s.rot[:, 2, 2] >= cos_min)
 
 
+@_memo
 def stage_time_over(sec: float) -> Expr:
     return Expr(f"stage time > {sec}", lambda s: s.stage_time > sec)
 
 
+@_memo
 def time_over(sec: float) -> Expr:
     return Expr(f"t > start_time + {sec}", lambda s: s.t > s.start_time + sec)
 
 
+@_memo
 def in_stages(task_stages: tuple[str, ...], names: tuple[str, ...]) -> Expr:
     idx = [task_stages.index(n) for n in names]
     return Expr(f"stage in {{{', '.join(names)}}}", lambda s: np.isin(s.stage, idx))
 
 
+@_memo
 def reached(task_stages: tuple[str, ...], name: str) -> Expr:
     i = task_stages.index(name)
     return Expr(f"stage >= {name}", lambda s: s.stage >= i)
 
 
+@_memo
 def gait_mismatch(group: str, hz: float) -> Expr:
     """Fraction of the group's two links whose contact disagrees with an alternating gait."""
 
