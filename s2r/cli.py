@@ -153,5 +153,9 @@ from hardware.cli import deploy_cmd, fake_robot_cmd  # noqa: E402
 main.add_command(deploy_cmd)
 main.add_command(fake_robot_cmd)
 
+from s2r.compare import compare_cmd  # noqa: E402
+
+main.add_command(compare_cmd)
+
 if __name__ == "__main__":  # pragma: no cover
     main()
