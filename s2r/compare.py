@@ -875,7 +875,7 @@ def compare(
         }  # fmt: skip
     if log.truncated:
         warnings.append(f"the log is incomplete: compared up to t = {t[last]:.3f} s "
-                        f"(row {last} of the ticks read)")  # fmt: skip
+                        f"(the last of {n} readable tick rows)")  # fmt: skip
 
     def r6(x: float) -> float | None:
         return None if not np.isfinite(x) else float(f"{float(x):.4g}")

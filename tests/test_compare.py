@@ -353,7 +353,8 @@ def test_log_of_the_real_deploy_loop(logs, tmp_path) -> None:
     d = tmp_path / "deploy"
     r = CliRunner().invoke(main, ["deploy", "--backend", "mock", "--policy", str(logs["policy"]),
                                   "--duration", "1", "--trigger-after", "0.5", "--log", str(d),
-                                  "--settle-s", "0.1", "--exit-damping-s", "0.1"])  # fmt: skip
+                                  "--settle-s", "0.1", "--exit-damping-s", "0.1",
+                                  "--policy-timeout", "0.5"])  # fmt: skip
     assert r.exit_code == 0, r.output
     for mode in ("open-loop", "closed-loop"):
         s = compare(d, mode=mode, randomization="log", figures=False).summary
