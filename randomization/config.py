@@ -51,7 +51,7 @@ class RandomizationConfig:
     """Every item of SPEC §4; defaults are the Walk-These-Ways released values."""
 
     friction: Param = _p(0.1, 3.0, doc="ground/robot friction coefficient")
-    restitution: Param = _p(0.0, 0.4, doc="coefficient of restitution (contact damping ratio)")
+    restitution: Param = _p(0.0, 0.4, doc="coefficient of restitution (contact damping)")
     added_mass: Param = _p(-1.0, 3.0, doc="kg added to the base")
     com_offset: Param = _p(-0.15, 0.15, enabled=False, doc="m, base centre-of-mass shift per axis")
     motor_strength: Param = _p(
@@ -62,10 +62,14 @@ class RandomizationConfig:
         0.02,
         resample="interval",
         interval_s=4.0,
-        doc="rad, per joint, subtracted from the PD target",
+        doc="rad per joint, encoder error: PD and observation see q + offset",
     )
-    kp_factor: Param = _p(0.8, 1.3, enabled=False, resample="interval", interval_s=4.0)
-    kd_factor: Param = _p(0.5, 1.5, enabled=False, resample="interval", interval_s=4.0)
+    kp_factor: Param = _p(
+        0.8, 1.3, enabled=False, resample="interval", interval_s=4.0, doc="Kp multiplier"
+    )
+    kd_factor: Param = _p(
+        0.5, 1.5, enabled=False, resample="interval", interval_s=4.0, doc="Kd multiplier"
+    )
     gravity_offset: Param = _p(
         -1.0, 1.0, resample="global", interval_s=8.0, doc="m/s^2 per axis, the same for all envs"
     )

@@ -204,3 +204,35 @@ def test_unstable_simulation_ends_only_its_episode(make_env):
     assert done.tolist() == [False, True, False] and info["failed"][1]
     assert np.isfinite(rew).all() and np.isfinite(cost).all()
     assert env.step_count.tolist() == [2, 0, 2]
+
+
+def test_state_after_partial_refresh_equals_a_full_recompute(make_env):
+    env = make_env(num_envs=6, rand=RandomizationConfig(), seed=4)
+    env.step_count[[0, 4]] = env.max_steps - 1
+    _, rew, cost, done, _ = env.step(np.full((6, 12), 0.2))
+    assert done[[0, 4]].all()
+    kept = {f: getattr(env.state, f) for f in ("height", "rot", "q", "tau", "foot_force", "t",
+                                             "foot_contact", "foot_touch", "stage_time")}
+    kept_links = {g: v.copy() for g, v in env.state.link_each.items()}
+    fresh = env._sim_state()
+    for name, val in kept.items():
+        np.testing.assert_array_equal(val, getattr(fresh, name), err_msg=name)
+    for g, v in kept_links.items():
+        np.testing.assert_array_equal(v, fresh.link_each[g])
+
+
+def test_shared_formula_cache_gives_the_same_values(make_env):
+    from s2r.tasks.base import evaluate_stagewise
+
+    env = make_env(num_envs=8, rand=RandomizationConfig(), seed=5)
+    env.stage[:] = np.arange(8) % 5
+    for _ in range(3):
+        env.step(np.full((8, 12), 0.5))
+    s, t = env.state, env.task
+    cache: dict = {}
+    a = evaluate_stagewise(t.rewards, env.stage, s, t.stages, lambda x: 0.0, cache)
+    b = evaluate_stagewise(t.costs, env.stage, s, t.stages, lambda x: x.threshold, cache)
+    np.testing.assert_array_equal(a, evaluate_stagewise(t.rewards, env.stage, s, t.stages,
+                                                        lambda x: 0.0))
+    np.testing.assert_array_equal(b, evaluate_stagewise(t.costs, env.stage, s, t.stages,
+                                                        lambda x: x.threshold))
