@@ -211,8 +211,20 @@ def test_state_after_partial_refresh_equals_a_full_recompute(make_env):
     env.step_count[[0, 4]] = env.max_steps - 1
     _, rew, cost, done, _ = env.step(np.full((6, 12), 0.2))
     assert done[[0, 4]].all()
-    kept = {f: getattr(env.state, f) for f in ("height", "rot", "q", "tau", "foot_force", "t",
-                                             "foot_contact", "foot_touch", "stage_time")}
+    kept = {
+        f: getattr(env.state, f)
+        for f in (
+            "height",
+            "rot",
+            "q",
+            "tau",
+            "foot_force",
+            "t",
+            "foot_contact",
+            "foot_touch",
+            "stage_time",
+        )
+    }
     kept_links = {g: v.copy() for g, v in env.state.link_each.items()}
     fresh = env._sim_state()
     for name, val in kept.items():
@@ -232,7 +244,9 @@ def test_shared_formula_cache_gives_the_same_values(make_env):
     cache: dict = {}
     a = evaluate_stagewise(t.rewards, env.stage, s, t.stages, lambda x: 0.0, cache)
     b = evaluate_stagewise(t.costs, env.stage, s, t.stages, lambda x: x.threshold, cache)
-    np.testing.assert_array_equal(a, evaluate_stagewise(t.rewards, env.stage, s, t.stages,
-                                                        lambda x: 0.0))
-    np.testing.assert_array_equal(b, evaluate_stagewise(t.costs, env.stage, s, t.stages,
-                                                        lambda x: x.threshold))
+    np.testing.assert_array_equal(
+        a, evaluate_stagewise(t.rewards, env.stage, s, t.stages, lambda x: 0.0)
+    )
+    np.testing.assert_array_equal(
+        b, evaluate_stagewise(t.costs, env.stage, s, t.stages, lambda x: x.threshold)
+    )
