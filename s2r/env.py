@@ -130,8 +130,6 @@ class StageEnv:
         self.robot = get_robot(self.task.robot)
         self.rand = (randomization or RandomizationConfig()).validate()
         self.model = build_model(self.robot, ContactConfig.named(cfg.contact))
-        # an unstable simulation must not silently restart at qpos0: MuJoCo's auto-reset
-        # zeroes ctrl, which _physics detects; the env then ends that episode (info 'unstable')
         self.base_body = mujoco.mj_name2id(
             self.model, mujoco.mjtObj.mjOBJ_BODY, self.robot.base_body
         )
@@ -190,6 +188,8 @@ class StageEnv:
         self.q_target = np.tile(self.q0, (n, 1))
         self.next_push = np.zeros(n)
         self.global_steps = 0  # control steps since creation (time without float drift)
+        # a diverged simulation must not silently restart at qpos0: MuJoCo's auto-reset
+        # zeroes its ctrl, _physics notices, the env ends that episode (info 'unstable')
         self._unstable = np.zeros(n, dtype=bool)
         nf = self.frame_dim
         # newest frame first, float32 as observed (the policy's input type)
