@@ -8,7 +8,6 @@ import sys
 import click
 
 
-
 @click.command("distill")
 @click.option(
     "--teacher",

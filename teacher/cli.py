@@ -8,7 +8,6 @@ import sys
 import click
 
 
-
 @click.command("train-teacher")
 @click.option("--task", default="go1-backflip", show_default=True, help="Task (s2r tasks).")
 @click.option(
