@@ -52,6 +52,12 @@ import click
     is_flag=True,
     help="Use the released code's CoMOPPO hyper-parameters (SPEC §3).",
 )
+@click.option(
+    "--stage-credit/--no-stage-credit",
+    default=None,
+    help="Credit r/(1-gamma) and cut the reward trace at stage changes (default on; "
+    "given with --resume it overrides the run's setting).",
+)
 @click.option("--threads", default=2, show_default=True, help="MuJoCo and torch threads.")
 @click.option("--checkpoint-every", default=120.0, show_default=True, help="Seconds.")
 @click.option("--stop-after", default=None, type=float, help="Stop after this many seconds.")
@@ -66,6 +72,7 @@ def train_teacher_cmd(
     resume_dir,
     randomization,
     released_hparams,
+    stage_credit,
     threads,
     checkpoint_every,
     stop_after,
@@ -88,6 +95,10 @@ def train_teacher_cmd(
     except RandomizationError as e:
         raise click.BadParameter(str(e), param_hint="--randomization") from None
     acfg = AlgoConfig.released(algo) if released_hparams else AlgoConfig(algo=algo)
+    overrides = {}
+    if stage_credit is not None:
+        acfg.stage_credit = stage_credit
+        overrides["stage_credit"] = stage_credit
     ecfg = EnvConfig(task=task, num_envs=envs, nthread=threads, seed=seed)
     from teacher.checkpoint import CheckpointError
 
@@ -103,6 +114,7 @@ def train_teacher_cmd(
             resume=resume_dir is not None,
             torch_threads=threads,
             stop_after_s=stop_after,
+            resume_overrides=overrides,
         )
     except CheckpointError as e:
         click.echo(f"error: {e}", err=True)

@@ -110,6 +110,7 @@ def train_teacher(
     torch_threads: int = 2,
     progress: bool = True,
     stop_after_s: float | None = None,
+    resume_overrides: dict | None = None,
 ) -> dict:
     """Train a teacher into `out`; with resume=True continue from out/checkpoint.pt."""
     torch.set_num_threads(torch_threads)
@@ -119,7 +120,13 @@ def train_teacher(
     if resume:
         state = load_checkpoint(out / "checkpoint.pt", kind="teacher")
         env_cfg = EnvConfig(**state["env"])
-        algo_cfg = AlgoConfig(**{**state["algo_cfg"], "hidden": tuple(state["algo_cfg"]["hidden"])})
+        algo_cfg = AlgoConfig(
+            **{
+                **state["algo_cfg"],
+                "hidden": tuple(state["algo_cfg"]["hidden"]),
+                **(resume_overrides or {}),
+            }
+        )
         rand = RandomizationConfig.from_dict(state["randomization"])
         total_steps = max(total_steps, state["step"])
     env = StageEnv(env_cfg, rand)
@@ -216,15 +223,15 @@ def train_teacher(
                 ro.obs[t], ro.actions[t], ro.logp[t] = obs, a, logp
                 ro.v_r[t], ro.v_c[t] = v_r, v_c
                 ro.costs[t] = torch.from_numpy(cost).float()
-                # cuts: a stage change or fail ends the reward trace, a fail the cost trace;
-                # the step is then credited r/(1-gamma) (c/(1-gamma)): boot = that / (1-gamma)
+                # cuts: a fail ends both traces and charges c/(1-gamma); with stage credit a
+                # stage change (or fail) also ends the reward trace, crediting r/(1-gamma)
                 failed, done_f = info["failed"], done.astype(np.float32)
                 cut_r = failed | info["stage_advanced"] if algo_cfg.stage_credit else failed
                 boot_r = np.zeros_like(rn)
                 boot_c = np.zeros_like(cost)
+                boot_c[failed] = cost[failed] / (1 - gamma)
                 if algo_cfg.stage_credit:
                     boot_r[cut_r] = rn[cut_r] / (1 - gamma)
-                    boot_c[failed] = cost[failed] / (1 - gamma)
                 if info["timeout"].any():  # bootstrap time-outs from the terminal state
                     sel = info["timeout"][np.flatnonzero(done)]
                     tv_r, tv_c = learner.values(
