@@ -58,6 +58,9 @@ import click
     help="Credit r/(1-gamma) and cut the reward trace at stage changes (default on; "
     "given with --resume it overrides the run's setting).",
 )
+@click.option("--eta", default=None, type=float,
+              help="CoMOPPO constraint ratio (default 10, as released; with --resume it "
+                   "overrides the run's value).")
 @click.option("--threads", default=2, show_default=True, help="MuJoCo and torch threads.")
 @click.option("--checkpoint-every", default=120.0, show_default=True, help="Seconds.")
 @click.option("--stop-after", default=None, type=float, help="Stop after this many seconds.")
@@ -73,6 +76,7 @@ def train_teacher_cmd(
     randomization,
     released_hparams,
     stage_credit,
+    eta,
     threads,
     checkpoint_every,
     stop_after,
@@ -99,6 +103,9 @@ def train_teacher_cmd(
     if stage_credit is not None:
         acfg.stage_credit = stage_credit
         overrides["stage_credit"] = stage_credit
+    if eta is not None:
+        acfg.eta = eta
+        overrides["eta"] = eta
     ecfg = EnvConfig(task=task, num_envs=envs, nthread=threads, seed=seed)
     from teacher.checkpoint import CheckpointError
 
