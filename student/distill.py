@@ -15,13 +15,12 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
-from tqdm import tqdm
 
 from randomization.config import RandomizationConfig
 from s2r.env import EnvConfig, StageEnv
 from student.modules import GRUStudent, MLPStudent
 from teacher.checkpoint import atomic_write_bytes, build_actor, load_checkpoint, save_checkpoint
-from teacher.runner import CsvLog, EpisodeLog
+from teacher.runner import CsvLog, EpisodeLog, progress_bar
 
 
 @dataclass
@@ -147,14 +146,7 @@ def distill(
     since_update = 0
     t_start = time.time()
     last_ckpt = time.time()
-    bar = tqdm(
-        total=total_steps,
-        initial=step,
-        unit="step",
-        unit_scale=True,
-        disable=not progress,
-        dynamic_ncols=True,
-    )
+    bar = progress_bar(total_steps, step, progress)
 
     def save() -> None:
         save_checkpoint(

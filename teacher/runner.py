@@ -94,6 +94,18 @@ class CsvLog:
         self.f.close()
 
 
+def progress_bar(total: int, initial: int, enabled: bool) -> tqdm:
+    """The env-step progress bar of training and distillation (steps/s, postfix metrics)."""
+    return tqdm(
+        total=total,
+        initial=initial,
+        unit="step",
+        unit_scale=True,
+        disable=not enabled,
+        dynamic_ncols=True,
+    )
+
+
 def _fmt(v) -> str:
     return f"{v:.6g}" if isinstance(v, float) else str(v)
 
@@ -172,14 +184,7 @@ def train_teacher(
     obs = torch.from_numpy(env.reset_all()["teacher"])
     t_start = time.time()
     last_ckpt = time.time()
-    bar = tqdm(
-        total=total_steps,
-        initial=step,
-        unit="step",
-        unit_scale=True,
-        disable=not progress,
-        dynamic_ncols=True,
-    )
+    bar = progress_bar(total_steps, step, progress)
 
     def save(path: Path) -> None:
         save_checkpoint(
