@@ -77,6 +77,10 @@ def test_deploy_udp_against_fake_robot_process(tmp_path) -> None:
             "200",
             "--settle-s",
             "0.2",
+            # the fake robot is a normal-priority process beside a real-time loop on 2 cores:
+            # a loaded machine can hold it past 10 ms (the 10 ms watchdog is timed on the mock)
+            "--state-timeout",
+            "0.05",
             "--json",
             "-o",
             "robot_ip=127.0.0.1",
