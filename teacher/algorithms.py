@@ -104,7 +104,6 @@ class Rollout:
         self.costs = z(T, N, ncost)  # raw
         self.v_r = z(T + 1, N, nrew)
         self.v_c = z(T + 1, N, ncost)
-        self.done = z(T, N)  # episode ended (fail or timeout)
         self.cut_r = z(T, N)  # reward bootstrap cut (stage change, fail)
         self.cut_c = z(T, N)  # cost bootstrap cut (fail)
         self.boot_r = z(T, N, nrew)  # value added at a cut or timeout

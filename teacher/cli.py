@@ -58,9 +58,13 @@ import click
     help="Credit r/(1-gamma) and cut the reward trace at stage changes (default on; "
     "given with --resume it overrides the run's setting).",
 )
-@click.option("--eta", default=None, type=float,
-              help="CoMOPPO constraint ratio (default 10, as released; with --resume it "
-                   "overrides the run's value).")
+@click.option(
+    "--eta",
+    default=None,
+    type=float,
+    help="CoMOPPO constraint ratio (default 10, as released; with --resume it "
+    "overrides the run's value).",
+)
 @click.option("--threads", default=2, show_default=True, help="MuJoCo and torch threads.")
 @click.option("--checkpoint-every", default=120.0, show_default=True, help="Seconds.")
 @click.option("--stop-after", default=None, type=float, help="Stop after this many seconds.")

@@ -16,7 +16,7 @@ from tqdm import tqdm
 from randomization.config import RandomizationConfig
 from s2r.env import EnvConfig, StageEnv
 from teacher.algorithms import AlgoConfig, MultiObjectivePPO, Rollout
-from teacher.checkpoint import CheckpointError, atomic_write_bytes, load_checkpoint, save_checkpoint
+from teacher.checkpoint import atomic_write_bytes, load_checkpoint, save_checkpoint
 
 
 class EpisodeLog:
@@ -250,7 +250,6 @@ def train_teacher(
                 ro.cut_c[t] = torch.from_numpy(done_f)
                 ro.boot_r[t] = torch.from_numpy(boot_r).float()
                 ro.boot_c[t] = torch.from_numpy(boot_c).float()
-                ro.done[t] = torch.from_numpy(done_f)
                 if "episodes" in info:
                     eplog.add(info["episodes"])
                 obs = torch.from_numpy(nobs["teacher"])
@@ -299,11 +298,3 @@ def train_teacher(
             tb.close()
     save(out / "checkpoint.pt")
     return {"step": step, "update": update, "wall_s": time.time() - t_start, "sim_s": sim_time}
-
-
-def check_resumable(out: str | os.PathLike) -> None:
-    """Raise CheckpointError unless out/checkpoint.pt is a loadable teacher checkpoint."""
-    load_checkpoint(Path(out) / "checkpoint.pt", kind="teacher")
-
-
-__all__ = ["train_teacher", "check_resumable", "CheckpointError"]

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -116,7 +116,6 @@ class Task:
     # the stage whose entry triggers the command one-hot (default: the second stage)
     trigger_stage: str | None = None
     description: str = ""
-    extra: dict = field(default_factory=dict)
 
     @property
     def num_rewards(self) -> int:
@@ -125,10 +124,6 @@ class Task:
     @property
     def num_costs(self) -> int:
         return len(self.costs)
-
-    @property
-    def command_dim(self) -> int:
-        return 3
 
     def stage_index(self, name: str) -> int:
         return self.stages.index(name)
