@@ -161,7 +161,7 @@ def plot_episode(trace: dict, path: str) -> None:
     plt.close(fig)
 
 
-def render_video(trace: dict, path: str, width: int = 320, height: int = 240) -> None:
+def render_video(trace: dict, path: str, width: int = 320, height: int = 240) -> str:
     """Render the recorded episode offscreen with the Menagerie model (visual meshes)."""
     import mujoco
 
@@ -184,10 +184,11 @@ def render_video(trace: dict, path: str, width: int = 320, height: int = 240) ->
             frames.append(renderer.render().copy())
     finally:
         renderer.close()
-    _write_mp4(frames, path, fps=int(round(1 / trace["dt"] / 2)))
+    return _write_mp4(frames, path, fps=int(round(1 / trace["dt"] / 2)))
 
 
-def _write_mp4(frames: list[np.ndarray], path: str, fps: int) -> None:
+def _write_mp4(frames: list[np.ndarray], path: str, fps: int) -> str:
+    """Write frames as MP4 (ffmpeg) or, without ffmpeg, as a GIF; returns the path written."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -208,6 +209,7 @@ def _write_mp4(frames: list[np.ndarray], path: str, fps: int) -> None:
             im.set_data(f)
             writer.grab_frame()
     plt.close(fig)
+    return path
 
 
 def evaluate(
@@ -226,6 +228,5 @@ def evaluate(
         plot_episode(trace, plot)
         metrics["plot"] = plot
     if video:
-        render_video(trace, video)
-        metrics["video"] = video
+        metrics["video"] = render_video(trace, video)
     return metrics
