@@ -4,6 +4,10 @@ All three share the rollout storage, the per-(stage, reward term) reward normali
 multi-head critics and GAE per head; they differ only in how the actor's loss is formed
 (SPEC §3):
 - comoppo: A = A_R/Std[A_R] - eta * sum_j A_Cj/Std[A_Cj] * 1[J_Cj > d_j/(1-gamma)]
+J_C is estimated either as released (batch mean of the cost lambda-return, `jc_estimate
+"lambda_return"`) or, by default, as the mean per-step cost over the steps of the stages where the
+cost is defined (`"defined"`): a cost that outputs its threshold in every other stage otherwise
+sits on its own limit and flags on critic noise (docs/results.md, the sit plateau).
 - ppo: one advantage of the weighted sum sum_i w_i r_i - sum_j b_j c_j (weights recorded)
 - p3o: clipped reward surrogate + kappa * sum_j ReLU(clipped cost surrogate + (1-g)J_Cj - d_j)
 """
@@ -18,6 +22,7 @@ import torch
 from teacher.modules import MLPActor, MultiHeadCritic
 
 ALGOS = ("comoppo", "ppo", "p3o")
+JC_ESTIMATES = ("defined", "lambda_return")
 
 
 @dataclass
@@ -42,6 +47,9 @@ class AlgoConfig:
     max_grad_norm: float = 1.0
     stage_credit: bool = True  # a stage change credits r/(1-gamma); a fail charges c/(1-gamma)
     ppo_cost_weight: float = 0.1  # ppo: b_j = ppo_cost_weight / d_j
+    # J_C estimate: "defined" (per-step mean over the stages defining the cost; a fail step
+    # weighs 1/(1-gamma) steps) or "lambda_return" (released: batch mean of the lambda-return)
+    jc_estimate: str = "defined"
 
     @classmethod
     def released(cls, algo: str = "comoppo") -> AlgoConfig:
@@ -55,6 +63,7 @@ class AlgoConfig:
             epochs=20,
             minibatches=1,
             eta=10.0,
+            jc_estimate="lambda_return",
         )
 
     def to_dict(self) -> dict:
@@ -108,6 +117,8 @@ class Rollout:
         self.cut_c = z(T, N)  # cost bootstrap cut (fail)
         self.boot_r = z(T, N, nrew)  # value added at a cut or timeout
         self.boot_c = z(T, N, ncost)
+        self.stage = torch.zeros(T, N, dtype=torch.long)  # stage the step's costs came from
+        self.failed = torch.zeros(T, N, dtype=torch.bool)
         self.T, self.N = T, N
 
 
@@ -147,13 +158,22 @@ class MultiObjectivePPO:
         nstage: int,
         preferences: np.ndarray,
         thresholds: np.ndarray,
+        cost_defined: np.ndarray | None = None,
     ):
+        """`cost_defined` (nstage, ncost) bool: where each cost has a formula (default: all)."""
         if cfg.algo not in ALGOS:
             raise ValueError(f"unknown algorithm {cfg.algo!r}; choose from {ALGOS}")
+        if cfg.jc_estimate not in JC_ESTIMATES:
+            raise ValueError(f"unknown jc_estimate {cfg.jc_estimate!r}; choose {JC_ESTIMATES}")
         self.cfg = cfg
         self.nrew, self.ncost = len(preferences), len(thresholds)
         self.pref = torch.as_tensor(preferences, dtype=torch.float32)
         self.d = torch.as_tensor(thresholds, dtype=torch.float32)
+        if cost_defined is None:
+            cost_defined = np.ones((nstage, self.ncost), dtype=bool)
+        if cost_defined.shape != (nstage, self.ncost):
+            raise ValueError(f"cost_defined shape {cost_defined.shape} != {(nstage, self.ncost)}")
+        self.cost_defined = torch.as_tensor(cost_defined, dtype=torch.bool)
         self.actor = MLPActor(obs_dim, act_dim, cfg.hidden, cfg.init_std)
         # one critic network, one value head per reward term and per cost term
         self.critic = MultiHeadCritic(obs_dim, self.nrew + self.ncost, cfg.hidden)
@@ -190,8 +210,8 @@ class MultiObjectivePPO:
         cfg = self.cfg
         adv_r, ret_r = gae(ro.rewards, ro.v_r, ro.cut_r, ro.boot_r, cfg.gamma, cfg.lam)
         adv_c, ret_c = gae(ro.costs, ro.v_c, ro.cut_c, ro.boot_c, cfg.gamma, cfg.lam)
-        # J_C: batch mean of the cost lambda-return, against d / (1 - gamma)
-        j_c = ret_c.reshape(-1, self.ncost).mean(0)
+        # J_C in lambda-return units, against d / (1 - gamma)
+        j_c = self.estimate_jc(ro, ret_c)
         limit = self.d / (1 - cfg.gamma)
         violated = (j_c > limit).float()
         flat = lambda x: x.reshape(ro.T * ro.N, *x.shape[2:])  # noqa: E731
@@ -270,6 +290,19 @@ class MultiObjectivePPO:
             stats[f"J_C{j}"] = float(j_c[j] * (1 - cfg.gamma))  # per-step units, vs d
             stats[f"violated{j}"] = float(violated[j])
         return stats
+
+    def estimate_jc(self, ro: Rollout, ret_c: torch.Tensor) -> torch.Tensor:
+        """(ncost,) J_C in lambda-return units (a per-step value times 1/(1-gamma))."""
+        if self.cfg.jc_estimate == "lambda_return":
+            return ret_c.reshape(-1, self.ncost).mean(0)
+        # per-step mean over the steps of the stages that define each cost; a fail step
+        # counts as 1/(1-gamma) steps of its cost, as the fail charge in the returns does
+        mask = self.cost_defined[ro.stage].float()  # (T, N, ncost)
+        w = torch.where(ro.failed, 1.0 / (1 - self.cfg.gamma), 1.0).unsqueeze(-1) * mask
+        n = w.sum((0, 1))
+        mean = (w * ro.costs).sum((0, 1)) / n.clamp(min=1e-8)
+        # no step of a defining stage in the batch: nothing to estimate, not violated
+        return torch.where(n > 0, mean, torch.zeros_like(mean)) / (1 - self.cfg.gamma)
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:

@@ -65,6 +65,14 @@ import click
     help="CoMOPPO constraint ratio (default 10, as released; with --resume it "
     "overrides the run's value).",
 )
+@click.option(
+    "--jc-estimate",
+    type=click.Choice(["defined", "lambda_return"]),
+    default=None,
+    help="How J_C is estimated: per-step mean over the stages that define each cost "
+    "(default) or the released batch mean of the cost lambda-return (with --resume it "
+    "overrides the run's setting).",
+)
 @click.option("--threads", default=2, show_default=True, help="MuJoCo and torch threads.")
 @click.option("--checkpoint-every", default=120.0, show_default=True, help="Seconds.")
 @click.option("--stop-after", default=None, type=float, help="Stop after this many seconds.")
@@ -81,6 +89,7 @@ def train_teacher_cmd(
     released_hparams,
     stage_credit,
     eta,
+    jc_estimate,
     threads,
     checkpoint_every,
     stop_after,
@@ -110,6 +119,9 @@ def train_teacher_cmd(
     if eta is not None:
         acfg.eta = eta
         overrides["eta"] = eta
+    if jc_estimate is not None:
+        acfg.jc_estimate = jc_estimate
+        overrides["jc_estimate"] = jc_estimate
     ecfg = EnvConfig(task=task, num_envs=envs, nthread=threads, seed=seed)
     from teacher.checkpoint import CheckpointError
 

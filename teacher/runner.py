@@ -145,7 +145,9 @@ def train_teacher(
     task = env.task
     pref = np.array([r.preference for r in task.rewards])
     thr = np.array([c.threshold for c in task.costs])
-    learner = MultiObjectivePPO(algo_cfg, env.teacher_obs_dim, env.J, len(task.stages), pref, thr)
+    learner = MultiObjectivePPO(
+        algo_cfg, env.teacher_obs_dim, env.J, len(task.stages), pref, thr, task.cost_defined()
+    )
     step, update = 0, 0
     if state is not None:
         learner.load_state_dict(state["learner"])
@@ -228,6 +230,8 @@ def train_teacher(
                 ro.obs[t], ro.actions[t], ro.logp[t] = obs, a, logp
                 ro.v_r[t], ro.v_c[t] = v_r, v_c
                 ro.costs[t] = torch.from_numpy(cost).float()
+                ro.stage[t] = torch.from_numpy(stage)
+                ro.failed[t] = torch.from_numpy(info["failed"])
                 # cuts: a fail ends both traces and charges c/(1-gamma); with stage credit a
                 # stage change (or fail) also ends the reward trace, crediting r/(1-gamma)
                 failed, done_f = info["failed"], done.astype(np.float32)

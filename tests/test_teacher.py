@@ -209,3 +209,64 @@ def test_kill9_then_resume_continues_the_curve(tmp_path: Path):
     assert after == sorted(after) and len(set(after)) == len(after)
     assert after[-1] == saved + 8 * 8 * 3
     assert load_checkpoint(ckpt, kind="teacher")["step"] == after[-1]
+
+
+def test_backflip_foot_contact_cost_defined_only_in_jump():
+    from s2r.tasks import get_task
+
+    task = get_task("go1-backflip")
+    table = task.cost_defined()
+    names = [c.name for c in task.costs]
+    foot = names.index("foot_contact")
+    assert table[:, foot].tolist() == [st == "jump" for st in task.stages]
+    assert table[:, names.index("body_contact")].all()
+
+
+def _jc_rollout(stage: torch.Tensor, costs: torch.Tensor, failed: torch.Tensor) -> Rollout:
+    T, N = stage.shape
+    ro = Rollout(T, N, 2, 1, 1, costs.shape[-1])
+    ro.stage, ro.costs, ro.failed = stage, costs, failed
+    return ro
+
+
+def test_jc_defined_averages_only_the_defining_stages():
+    """A cost padded with d outside its stage: the released estimate stays near d whatever
+    the jump does; the 'defined' one reads the jump's own mean and flags it."""
+    d, gamma = 0.25, 0.99
+    T, N = 10, 100
+    stage = torch.zeros(T, N, dtype=torch.long)
+    stage[:, :5] = 1  # 5% of the envs in the defining stage ("jump")
+    costs = torch.full((T, N, 1), d)
+    costs[:, :5, 0] = 0.6  # the jumps violate: 0.6 > d
+    ro = _jc_rollout(stage, costs, torch.zeros(T, N, dtype=torch.bool))
+    defined = np.array([[False], [True]])
+    cfg = AlgoConfig(gamma=gamma, jc_estimate="defined")
+    learner = MultiObjectivePPO(cfg, 2, 1, 2, np.ones(1), np.array([d]), defined)
+    j = learner.estimate_jc(ro, torch.zeros(T, N, 1))
+    assert float(j[0]) * (1 - gamma) == pytest.approx(0.6, rel=1e-5)
+    # a batch without any step of the defining stage is not a violation
+    ro0 = _jc_rollout(torch.zeros(T, N, dtype=torch.long), torch.full((T, N, 1), d), ro.failed)
+    assert float(learner.estimate_jc(ro0, torch.zeros(T, N, 1))[0]) == 0.0
+    # the released estimate is the batch mean of whatever lambda-returns it is given
+    rel = MultiObjectivePPO(
+        AlgoConfig(gamma=gamma, jc_estimate="lambda_return"), 2, 1, 2, np.ones(1), np.array([d])
+    )
+    ret = torch.full((T, N, 1), d / (1 - gamma)) + 0.01
+    assert float(rel.estimate_jc(ro, ret)[0]) == pytest.approx(d / (1 - gamma) + 0.01)
+
+
+def test_jc_defined_weighs_a_fail_step_as_one_over_one_minus_gamma():
+    gamma = 0.9
+    T, N = 4, 5  # 20 steps, all defined; one fail step with cost 1, the rest 0
+    costs = torch.zeros(T, N, 1)
+    failed = torch.zeros(T, N, dtype=torch.bool)
+    costs[2, 3, 0], failed[2, 3] = 1.0, True
+    ro = _jc_rollout(torch.zeros(T, N, dtype=torch.long), costs, failed)
+    learner = MultiObjectivePPO(AlgoConfig(gamma=gamma), 2, 1, 1, np.ones(1), np.array([0.1]))
+    per_step = float(learner.estimate_jc(ro, torch.zeros(T, N, 1))[0]) * (1 - gamma)
+    assert per_step == pytest.approx(10.0 / (19 + 10), rel=1e-5)
+
+
+def test_unknown_jc_estimate_is_refused():
+    with pytest.raises(ValueError, match="jc_estimate"):
+        MultiObjectivePPO(AlgoConfig(jc_estimate="bogus"), 2, 1, 1, np.ones(1), np.ones(1))

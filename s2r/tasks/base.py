@@ -171,6 +171,10 @@ class Task:
             moved |= go
         return new, moved
 
+    def cost_defined(self) -> np.ndarray:
+        """(nstage, ncost) bool: True where the cost has a formula (elsewhere it outputs d)."""
+        return np.array([[st in c.per_stage for c in self.costs] for st in self.stages], dtype=bool)
+
     def stage_mask(self, stage: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
         idx = [self.stage_index(n) for n in names]
         return np.isin(stage, idx)
