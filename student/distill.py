@@ -20,7 +20,7 @@ from randomization.config import RandomizationConfig
 from s2r.env import EnvConfig, StageEnv
 from student.modules import GRUStudent, MLPStudent
 from teacher.checkpoint import atomic_write_bytes, build_actor, load_checkpoint, save_checkpoint
-from teacher.runner import CsvLog, EpisodeLog, progress_bar
+from teacher.runner import CsvLog, EpisodeLog, TbLog, progress_bar
 
 
 @dataclass
@@ -139,6 +139,7 @@ def distill(
     }
     atomic_write_bytes(out / "config.json", json.dumps(meta, indent=1).encode())
     log = CsvLog(out / "distill.csv", step if state is not None else None)
+    tb = TbLog(out / "tb", step if state is not None else None)
     eplog = EpisodeLog(len(env.task.stages), env.task.num_costs)
     h = student.initial_state(N) if dcfg.arch == "gru" else None
     obs = env.reset_all()
@@ -233,6 +234,7 @@ def distill(
                 eplog.clear()
             row["wall_s"] = round(time.time() - t_start, 2)
             log.write(row)
+            tb.write(row, step)
             bar.update(N * T)
             post = {"teacher": f"{row['teacher_frac']:.0%}"}
             if "mse" in row:
@@ -246,5 +248,6 @@ def distill(
     finally:
         bar.close()
         log.close()
+        tb.close()
     save()
     return {"step": step, "updates": updates, "wall_s": time.time() - t_start}

@@ -49,6 +49,29 @@ class EpisodeLog:
         return out
 
 
+class TbLog:
+    """TensorBoard scalars of the same rows as the CSV; a no-op when tensorboard is missing."""
+
+    def __init__(self, logdir: Path, purge_step: int | None = None):
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.w = SummaryWriter(str(logdir), purge_step=purge_step)
+        except Exception:  # tensorboard missing: the CSV still has everything
+            self.w = None
+
+    def write(self, row: dict, step: int) -> None:
+        if self.w is None:
+            return
+        for k, v in row.items():
+            if isinstance(v, (int, float)) and k not in ("step", "update"):
+                self.w.add_scalar(k, v, step)
+
+    def close(self) -> None:
+        if self.w is not None:
+            self.w.close()
+
+
 class CsvLog:
     """Append-only CSV, flushed every row; on resume rows past the checkpoint are dropped."""
 
@@ -173,12 +196,7 @@ def train_teacher(
     }
     atomic_write_bytes(out / "config.json", json.dumps(meta, indent=1).encode())
     log = CsvLog(out / "train.csv", step if state is not None else None)
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-
-        tb = SummaryWriter(str(out / "tb"), purge_step=update if state is not None else None)
-    except Exception:  # tensorboard missing: CSV still has everything
-        tb = None
+    tb = TbLog(out / "tb", step if state is not None else None)  # purge in step units
     N, T = env.n, rollout_steps
     ro = Rollout(T, N, env.teacher_obs_dim, env.J, learner.nrew, learner.ncost)
     eplog = EpisodeLog(len(task.stages), learner.ncost)
@@ -277,10 +295,7 @@ def train_teacher(
                 row.update(summ)
             eplog.clear()
             log.write(row)
-            if tb is not None:
-                for k, v in row.items():
-                    if isinstance(v, (int, float)) and k not in ("step", "update"):
-                        tb.add_scalar(k, v, step)
+            tb.write(row, step)
             bar.update(N * T)
             post = {"sps": f"{row['steps_per_s']:.0f}"}
             if summ is not None:
@@ -298,7 +313,6 @@ def train_teacher(
     finally:
         bar.close()
         log.close()
-        if tb is not None:
-            tb.close()
+        tb.close()
     save(out / "checkpoint.pt")
     return {"step": step, "update": update, "wall_s": time.time() - t_start, "sim_s": sim_time}

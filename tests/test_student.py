@@ -135,3 +135,5 @@ def test_distill_schedule_imitation_and_resume(tmp_path: Path, arch: str):
     with open(out / "distill.csv", newline="") as f:
         steps = [int(r["step"]) for r in csv.DictReader(f)]
     assert steps == [block * (k + 1) for k in range(8)]
+    # TensorBoard event files beside the CSV (two writers: the run and its resume)
+    assert len(list((out / "tb").glob("events.out.tfevents.*"))) == 2
