@@ -250,15 +250,17 @@ def train_teacher(
                 ro.costs[t] = torch.from_numpy(cost).float()
                 ro.stage[t] = torch.from_numpy(stage)
                 ro.failed[t] = torch.from_numpy(info["failed"])
-                # cuts: a fail ends both traces and charges c/(1-gamma); with stage credit a
-                # stage change (or fail) also ends the reward trace, crediting r/(1-gamma)
+                # cuts: a fail ends both traces (reward bootstrap 0) and charges c/(1-gamma);
+                # with stage credit a stage change also ends the reward trace, crediting the
+                # step's normalized reward r/(1-gamma) (a fail is never credited)
                 failed, done_f = info["failed"], done.astype(np.float32)
-                cut_r = failed | info["stage_advanced"] if algo_cfg.stage_credit else failed
+                credited = info["stage_advanced"] & ~failed
+                cut_r = failed | credited if algo_cfg.stage_credit else failed
                 boot_r = np.zeros_like(rn)
                 boot_c = np.zeros_like(cost)
                 boot_c[failed] = cost[failed] / (1 - gamma)
                 if algo_cfg.stage_credit:
-                    boot_r[cut_r] = rn[cut_r] / (1 - gamma)
+                    boot_r[credited] = rn[credited] / (1 - gamma)
                 if info["timeout"].any():  # bootstrap time-outs from the terminal state
                     sel = info["timeout"][np.flatnonzero(done)]
                     tv_r, tv_c = learner.values(
