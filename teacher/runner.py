@@ -49,6 +49,30 @@ class EpisodeLog:
         return out
 
 
+def trace_cuts(
+    failed: np.ndarray,
+    advanced: np.ndarray,
+    rn: np.ndarray,
+    cost: np.ndarray,
+    gamma: float,
+    stage_credit: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(reward cut, reward bootstrap, cost bootstrap) of one step, before time-outs.
+
+    A fail ends both traces: reward bootstrap 0, cost charge c/(1-gamma). With stage credit a
+    stage change also ends the reward trace, crediting the step's normalized reward
+    r/(1-gamma); a fail is never credited.
+    """
+    credited = advanced & ~failed
+    cut_r = failed | credited if stage_credit else failed.copy()
+    boot_r = np.zeros_like(rn)
+    boot_c = np.zeros_like(cost)
+    boot_c[failed] = cost[failed] / (1 - gamma)
+    if stage_credit:
+        boot_r[credited] = rn[credited] / (1 - gamma)
+    return cut_r, boot_r, boot_c
+
+
 class TbLog:
     """TensorBoard scalars of the same rows as the CSV; a no-op when tensorboard is missing."""
 
@@ -250,17 +274,10 @@ def train_teacher(
                 ro.costs[t] = torch.from_numpy(cost).float()
                 ro.stage[t] = torch.from_numpy(stage)
                 ro.failed[t] = torch.from_numpy(info["failed"])
-                # cuts: a fail ends both traces (reward bootstrap 0) and charges c/(1-gamma);
-                # with stage credit a stage change also ends the reward trace, crediting the
-                # step's normalized reward r/(1-gamma) (a fail is never credited)
                 failed, done_f = info["failed"], done.astype(np.float32)
-                credited = info["stage_advanced"] & ~failed
-                cut_r = failed | credited if algo_cfg.stage_credit else failed
-                boot_r = np.zeros_like(rn)
-                boot_c = np.zeros_like(cost)
-                boot_c[failed] = cost[failed] / (1 - gamma)
-                if algo_cfg.stage_credit:
-                    boot_r[credited] = rn[credited] / (1 - gamma)
+                cut_r, boot_r, boot_c = trace_cuts(
+                    failed, info["stage_advanced"], rn, cost, gamma, algo_cfg.stage_credit
+                )
                 if info["timeout"].any():  # bootstrap time-outs from the terminal state
                     sel = info["timeout"][np.flatnonzero(done)]
                     tv_r, tv_c = learner.values(

@@ -270,3 +270,18 @@ def test_jc_defined_weighs_a_fail_step_as_one_over_one_minus_gamma():
 def test_unknown_jc_estimate_is_refused():
     with pytest.raises(ValueError, match="jc_estimate"):
         MultiObjectivePPO(AlgoConfig(jc_estimate="bogus"), 2, 1, 1, np.ones(1), np.ones(1))
+
+
+def test_trace_cuts_credit_stage_changes_not_fails():
+    from teacher.runner import trace_cuts
+
+    failed = np.array([False, True, False, True])
+    advanced = np.array([False, False, True, True])
+    rn = np.array([[1.0], [2.0], [3.0], [4.0]])
+    cost = np.array([[0.5], [0.5], [0.5], [0.5]])
+    cut, br, bc = trace_cuts(failed, advanced, rn, cost, 0.9, stage_credit=True)
+    assert cut.tolist() == [False, True, True, True]
+    assert br[:, 0] == pytest.approx([0.0, 0.0, 30.0, 0.0])  # only the clean stage change
+    assert bc[:, 0] == pytest.approx([0.0, 5.0, 0.0, 5.0])  # fails charge c/(1-gamma)
+    cut, br, bc = trace_cuts(failed, advanced, rn, cost, 0.9, stage_credit=False)
+    assert cut.tolist() == failed.tolist() and not br.any()
