@@ -6,8 +6,8 @@ is invoked in-process. Usage:
 
     python scripts/deploy_can_fake.py [FAKE-ROBOT -o OPTIONS ...] -- [s2r deploy OPTIONS ...]
 
-e.g. python scripts/deploy_can_fake.py -o friction=0.8 -- --policy exported/go1-backflip-student.onnx
-     --duration 6 --trigger-after 2 --log runs/deploy-can
+e.g. python scripts/deploy_can_fake.py -o friction=0.8 -- \
+         --policy exported/go1-backflip-student.onnx --duration 6 --log runs/deploy-can
 """
 
 from __future__ import annotations
