@@ -14,7 +14,7 @@ sits on its own limit and flags on critic noise (docs/results.md, the sit platea
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
@@ -50,6 +50,11 @@ class AlgoConfig:
     # J_C estimate: "defined" (per-step mean over the stages defining the cost; a fail step
     # weighs 1/(1-gamma) steps) or "lambda_return" (released: batch mean of the lambda-return)
     jc_estimate: str = "defined"
+    # normalized rewards are clipped to +-reward_clip (0: off): a violent but promising move
+    # (a lift-off) is not drowned by the energy term of a stage whose std comes from standing
+    reward_clip: float = 5.0
+    # reward term name -> preference, replacing the task's (recorded in config.json)
+    preference_overrides: dict[str, float] = field(default_factory=dict)
 
     @classmethod
     def released(cls, algo: str = "comoppo") -> AlgoConfig:
@@ -64,6 +69,7 @@ class AlgoConfig:
             minibatches=1,
             eta=10.0,
             jc_estimate="lambda_return",
+            reward_clip=0.0,
         )
 
     def to_dict(self) -> dict:
@@ -78,7 +84,10 @@ class StageRewardNormalizer:
         self.var = np.ones((nstage, nrew))
         self.count = np.full((nstage, 1), 1e-4)
 
-    def update(self, stage: np.ndarray, r: np.ndarray) -> None:
+    def update(self, stage: np.ndarray, r: np.ndarray, valid: np.ndarray | None = None) -> None:
+        """Add a batch; rows with valid False (a diverged simulation's step) are left out."""
+        if valid is not None:
+            stage, r = stage[valid], r[valid]
         for s in np.unique(stage):  # a loop over stages, not envs
             x = r[stage == s]
             b = len(x)
@@ -91,8 +100,13 @@ class StageRewardNormalizer:
             ) / tot
             self.count[s] = tot
 
-    def __call__(self, stage: np.ndarray, r: np.ndarray) -> np.ndarray:
-        return (r - self.mean[stage]) / np.sqrt(self.var[stage] + 1e-8)
+    def __call__(self, stage: np.ndarray, r: np.ndarray, clip: float = 0.0) -> np.ndarray:
+        z = (r - self.mean[stage]) / np.sqrt(self.var[stage] + 1e-8)
+        return np.clip(z, -clip, clip) if clip > 0 else z
+
+    def reset(self) -> None:
+        """Forget the statistics (e.g. ones polluted by diverged simulations)."""
+        self.__init__(*self.mean.shape)
 
     def state_dict(self) -> dict:
         return {"mean": self.mean, "var": self.var, "count": self.count}

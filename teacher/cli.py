@@ -73,6 +73,25 @@ import click
     "(default) or the released batch mean of the cost lambda-return (with --resume it "
     "overrides the run's setting).",
 )
+@click.option(
+    "--preference",
+    "preferences",
+    multiple=True,
+    metavar="TERM=W",
+    help="Replace a reward term's preference, repeatable (e.g. energy=0.1); with --resume "
+    "it overrides the run's.",
+)
+@click.option(
+    "--reward-clip",
+    default=None,
+    type=float,
+    help="Clip normalized rewards to +-this (default 5; 0 off; with --resume it overrides).",
+)
+@click.option(
+    "--reset-reward-norm",
+    is_flag=True,
+    help="With --resume: forget the run's per-stage reward statistics.",
+)
 @click.option("--threads", default=2, show_default=True, help="MuJoCo and torch threads.")
 @click.option("--checkpoint-every", default=120.0, show_default=True, help="Seconds.")
 @click.option("--stop-after", default=None, type=float, help="Stop after this many seconds.")
@@ -90,6 +109,9 @@ def train_teacher_cmd(
     stage_credit,
     eta,
     jc_estimate,
+    preferences,
+    reward_clip,
+    reset_reward_norm,
     threads,
     checkpoint_every,
     stop_after,
@@ -102,7 +124,7 @@ def train_teacher_cmd(
     from randomization.config import RandomizationError, load_randomization
     from s2r.env import EnvConfig
     from teacher.algorithms import AlgoConfig
-    from teacher.runner import train_teacher
+    from teacher.runner import TrainConfigError, train_teacher
 
     if out is None and resume_dir is None:
         raise click.UsageError("give --out DIR for a new run or --resume DIR")
@@ -122,6 +144,25 @@ def train_teacher_cmd(
     if jc_estimate is not None:
         acfg.jc_estimate = jc_estimate
         overrides["jc_estimate"] = jc_estimate
+    if preferences:
+        pref = {}
+        for item in preferences:
+            name, sep, val = item.partition("=")
+            try:
+                pref[name.strip()] = float(val)
+            except ValueError:
+                raise click.BadParameter(
+                    f"{item!r}: expected TERM=WEIGHT", param_hint="--preference"
+                ) from None
+            if not sep or pref[name.strip()] < 0:
+                raise click.BadParameter(f"{item!r}: expected TERM=WEIGHT >= 0", "--preference")
+        acfg.preference_overrides = pref
+        overrides["preference_overrides"] = pref
+    if reward_clip is not None:
+        acfg.reward_clip = reward_clip
+        overrides["reward_clip"] = reward_clip
+    if reset_reward_norm and resume_dir is None:
+        raise click.UsageError("--reset-reward-norm needs --resume")
     ecfg = EnvConfig(task=task, num_envs=envs, nthread=threads, seed=seed)
     from teacher.checkpoint import CheckpointError
 
@@ -138,8 +179,9 @@ def train_teacher_cmd(
             torch_threads=threads,
             stop_after_s=stop_after,
             resume_overrides=overrides,
+            reset_reward_norm=reset_reward_norm,
         )
-    except CheckpointError as e:
+    except (CheckpointError, TrainConfigError) as e:
         click.echo(f"error: {e}", err=True)
         sys.exit(2)
     click.echo(json.dumps(res))

@@ -49,6 +49,10 @@ class EpisodeLog:
         return out
 
 
+class TrainConfigError(ValueError):
+    """A training setting that does not fit the task (named in the message)."""
+
+
 def trace_cuts(
     failed: np.ndarray,
     advanced: np.ndarray,
@@ -170,8 +174,10 @@ def train_teacher(
     progress: bool = True,
     stop_after_s: float | None = None,
     resume_overrides: dict | None = None,
+    reset_reward_norm: bool = False,
 ) -> dict:
-    """Train a teacher into `out`; with resume=True continue from out/checkpoint.pt."""
+    """Train a teacher into `out`; with resume=True continue from out/checkpoint.pt
+    (reset_reward_norm: forget the resumed reward statistics)."""
     torch.set_num_threads(torch_threads)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -190,7 +196,13 @@ def train_teacher(
         total_steps = max(total_steps, state["step"])
     env = StageEnv(env_cfg, rand)
     task = env.task
-    pref = np.array([r.preference for r in task.rewards])
+    names = [r.name for r in task.rewards]
+    unknown = set(algo_cfg.preference_overrides) - set(names)
+    if unknown:
+        raise TrainConfigError(
+            f"preference for unknown reward term(s) {sorted(unknown)}; have {names}"
+        )
+    pref = np.array([algo_cfg.preference_overrides.get(r.name, r.preference) for r in task.rewards])
     thr = np.array([c.threshold for c in task.costs])
     learner = MultiObjectivePPO(
         algo_cfg, env.teacher_obs_dim, env.J, len(task.stages), pref, thr, task.cost_defined()
@@ -198,6 +210,8 @@ def train_teacher(
     step, update = 0, 0
     if state is not None:
         learner.load_state_dict(state["learner"])
+        if reset_reward_norm:
+            learner.rew_norm.reset()
         step, update = state["step"], state["update"]
         torch.set_rng_state(state["torch_rng"])
         env.rng.bit_generator.state = state["env_rng"]
@@ -267,8 +281,9 @@ def train_teacher(
                 nobs, rew, cost, done, info = env.step(a.numpy())
                 sim_time += time.time() - ts
                 stage = info["stage"]
-                learner.rew_norm.update(stage, rew)
-                rn = learner.rew_norm(stage, rew)
+                # a diverged simulation's rewards stay out of the statistics (and are clipped)
+                learner.rew_norm.update(stage, rew, ~info["unstable"])
+                rn = learner.rew_norm(stage, rew, algo_cfg.reward_clip)
                 ro.obs[t], ro.actions[t], ro.logp[t] = obs, a, logp
                 ro.v_r[t], ro.v_c[t] = v_r, v_c
                 ro.costs[t] = torch.from_numpy(cost).float()

@@ -285,3 +285,33 @@ def test_trace_cuts_credit_stage_changes_not_fails():
     assert bc[:, 0] == pytest.approx([0.0, 5.0, 0.0, 5.0])  # fails charge c/(1-gamma)
     cut, br, bc = trace_cuts(failed, advanced, rn, cost, 0.9, stage_credit=False)
     assert cut.tolist() == failed.tolist() and not br.any()
+
+
+def test_reward_normalizer_skips_diverged_rows_and_clips():
+    from teacher.algorithms import StageRewardNormalizer
+
+    norm = StageRewardNormalizer(2, 1)
+    stage = np.zeros(100, dtype=np.int64)
+    r = np.random.default_rng(0).normal(0.0, 1.0, (100, 1))
+    r[7] = -5e8  # a diverged simulation's step
+    valid = np.ones(100, dtype=bool)
+    valid[7] = False
+    norm.update(stage, r, valid)
+    assert abs(norm.mean[0, 0]) < 0.5 and 0.5 < np.sqrt(norm.var[0, 0]) < 1.5
+    z = norm(stage, r, clip=5.0)
+    assert z.min() == -5.0 and z.max() <= 5.0
+    assert norm(stage, r)[7, 0] < -1e6  # unclipped without clip
+    norm.reset()
+    assert norm.mean[0, 0] == 0.0 and norm.var[0, 0] == 1.0
+
+
+def test_preference_override_for_unknown_term_is_a_clear_error(tmp_path):
+    from click.testing import CliRunner
+
+    from s2r.cli import main
+
+    args = ["train-teacher", "--out", str(tmp_path / "r"), "--envs", "4", "--steps", "100"]
+    r = CliRunner().invoke(main, [*args, "--threads", "1", "--preference", "bogus=1"])
+    assert r.exit_code == 2 and "unknown reward term" in r.output and "energy" in r.output
+    r = CliRunner().invoke(main, [*args, "--preference", "energy"])
+    assert r.exit_code != 0 and "TERM=WEIGHT" in r.output
