@@ -313,10 +313,9 @@ class MultiObjectivePPO:
         # counts as 1/(1-gamma) steps of its cost, as the fail charge in the returns does
         mask = self.cost_defined[ro.stage].float()  # (T, N, ncost)
         w = torch.where(ro.failed, 1.0 / (1 - self.cfg.gamma), 1.0).unsqueeze(-1) * mask
-        n = w.sum((0, 1))
-        mean = (w * ro.costs).sum((0, 1)) / n.clamp(min=1e-8)
-        # no step of a defining stage in the batch: nothing to estimate, not violated
-        return torch.where(n > 0, mean, torch.zeros_like(mean)) / (1 - self.cfg.gamma)
+        # no step of a defining stage in the batch: 0 / eps = 0, not violated
+        mean = (w * ro.costs).sum((0, 1)) / w.sum((0, 1)).clamp(min=1e-8)
+        return mean / (1 - self.cfg.gamma)
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:

@@ -8,6 +8,22 @@ import sys
 import click
 
 
+def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
+    """TERM=W pairs of --preference as a dict; a malformed or negative weight is refused."""
+    pref = {}
+    for item in items:
+        name, _, val = item.partition("=")
+        try:
+            w = float(val)
+        except ValueError:
+            w = float("nan")
+        if not w >= 0:  # also refuses nan
+            msg = f"{item!r}: expected TERM=WEIGHT with WEIGHT >= 0"
+            raise click.BadParameter(msg, param_hint="--preference")
+        pref[name.strip()] = w
+    return pref
+
+
 @click.command("train-teacher")
 @click.option("--task", default="go1-backflip", show_default=True, help="Task (s2r tasks).")
 @click.option(
@@ -134,33 +150,18 @@ def train_teacher_cmd(
     except RandomizationError as e:
         raise click.BadParameter(str(e), param_hint="--randomization") from None
     acfg = AlgoConfig.released(algo) if released_hparams else AlgoConfig(algo=algo)
-    overrides = {}
-    if stage_credit is not None:
-        acfg.stage_credit = stage_credit
-        overrides["stage_credit"] = stage_credit
-    if eta is not None:
-        acfg.eta = eta
-        overrides["eta"] = eta
-    if jc_estimate is not None:
-        acfg.jc_estimate = jc_estimate
-        overrides["jc_estimate"] = jc_estimate
+    # settings given on the command line; with --resume they replace the run's
+    given = {
+        "stage_credit": stage_credit,
+        "eta": eta,
+        "jc_estimate": jc_estimate,
+        "reward_clip": reward_clip,
+    }
+    overrides = {k: v for k, v in given.items() if v is not None}
     if preferences:
-        pref = {}
-        for item in preferences:
-            name, sep, val = item.partition("=")
-            try:
-                pref[name.strip()] = float(val)
-            except ValueError:
-                raise click.BadParameter(
-                    f"{item!r}: expected TERM=WEIGHT", param_hint="--preference"
-                ) from None
-            if not sep or pref[name.strip()] < 0:
-                raise click.BadParameter(f"{item!r}: expected TERM=WEIGHT >= 0", "--preference")
-        acfg.preference_overrides = pref
-        overrides["preference_overrides"] = pref
-    if reward_clip is not None:
-        acfg.reward_clip = reward_clip
-        overrides["reward_clip"] = reward_clip
+        overrides["preference_overrides"] = _parse_preferences(preferences)
+    for k, v in overrides.items():
+        setattr(acfg, k, v)
     if reset_reward_norm and resume_dir is None:
         raise click.UsageError("--reset-reward-norm needs --resume")
     ecfg = EnvConfig(task=task, num_envs=envs, nthread=threads, seed=seed)
