@@ -23,6 +23,7 @@ from teacher.modules import MLPActor, MultiHeadCritic
 
 ALGOS = ("comoppo", "ppo", "p3o")
 JC_ESTIMATES = ("defined", "lambda_return")
+FAIL_REWARDS = ("raw_zero", "mean")
 
 
 @dataclass
@@ -46,6 +47,10 @@ class AlgoConfig:
     hidden: tuple[int, ...] = (256, 128, 64)
     max_grad_norm: float = 1.0
     stage_credit: bool = True  # a stage change credits r/(1-gamma); a fail charges c/(1-gamma)
+    # reward value of a fail: "raw_zero" (the dead state earns raw reward 0 from then on, in the
+    # failed stage's normalized units, capped at the stage mean) or "mean" (0 normalized: a
+    # fail is worth an average step, as before; touching down early in the air was then free)
+    fail_reward: str = "raw_zero"
     ppo_cost_weight: float = 0.1  # ppo: b_j = ppo_cost_weight / d_j
     # J_C estimate: "defined" (per-step mean over the stages defining the cost; a fail step
     # weighs 1/(1-gamma) steps) or "lambda_return" (released: batch mean of the lambda-return)
@@ -179,6 +184,8 @@ class MultiObjectivePPO:
             raise ValueError(f"unknown algorithm {cfg.algo!r}; choose from {ALGOS}")
         if cfg.jc_estimate not in JC_ESTIMATES:
             raise ValueError(f"unknown jc_estimate {cfg.jc_estimate!r}; choose {JC_ESTIMATES}")
+        if cfg.fail_reward not in FAIL_REWARDS:
+            raise ValueError(f"unknown fail_reward {cfg.fail_reward!r}; choose {FAIL_REWARDS}")
         self.cfg = cfg
         self.nrew, self.ncost = len(preferences), len(thresholds)
         self.pref = torch.as_tensor(preferences, dtype=torch.float32)

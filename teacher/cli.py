@@ -90,6 +90,14 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     "overrides the run's setting).",
 )
 @click.option(
+    "--fail-reward",
+    type=click.Choice(["raw_zero", "mean"]),
+    default=None,
+    help="Reward value of a fail: raw_zero (default; the dead state earns raw reward 0, "
+    "so a fail costs the stage's positive terms) or mean (an average step; with --resume it "
+    "overrides the run's setting).",
+)
+@click.option(
     "--preference",
     "preferences",
     multiple=True,
@@ -125,6 +133,7 @@ def train_teacher_cmd(
     stage_credit,
     eta,
     jc_estimate,
+    fail_reward,
     preferences,
     reward_clip,
     reset_reward_norm,
@@ -155,6 +164,7 @@ def train_teacher_cmd(
         "stage_credit": stage_credit,
         "eta": eta,
         "jc_estimate": jc_estimate,
+        "fail_reward": fail_reward,
         "reward_clip": reward_clip,
     }
     overrides = {k: v for k, v in given.items() if v is not None}

@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from randomization.config import RandomizationConfig
 from s2r.env import EnvConfig, StageEnv
-from teacher.algorithms import AlgoConfig, MultiObjectivePPO, Rollout
+from teacher.algorithms import AlgoConfig, MultiObjectivePPO, Rollout, StageRewardNormalizer
 from teacher.checkpoint import atomic_write_bytes, load_checkpoint, save_checkpoint
 
 
@@ -60,11 +60,13 @@ def trace_cuts(
     cost: np.ndarray,
     gamma: float,
     stage_credit: bool,
+    fail_rn: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(reward cut, reward bootstrap, cost bootstrap) of one step, before time-outs.
 
-    A fail ends both traces: reward bootstrap 0, cost charge c/(1-gamma). With stage credit a
-    stage change also ends the reward trace, crediting the step's normalized reward
+    A fail ends both traces: cost charge c/(1-gamma); reward bootstrap fail_rn/(1-gamma), the
+    normalized per-step reward of the dead state (None: 0, the stage's mean). With stage
+    credit a stage change also ends the reward trace, crediting the step's normalized reward
     r/(1-gamma); a fail is never credited.
     """
     credited = advanced & ~failed
@@ -72,9 +74,18 @@ def trace_cuts(
     boot_r = np.zeros_like(rn)
     boot_c = np.zeros_like(cost)
     boot_c[failed] = cost[failed] / (1 - gamma)
+    if fail_rn is not None:
+        boot_r[failed] = fail_rn[failed] / (1 - gamma)
     if stage_credit:
         boot_r[credited] = rn[credited] / (1 - gamma)
     return cut_r, boot_r, boot_c
+
+
+def dead_state_reward(norm: StageRewardNormalizer, stage: np.ndarray, clip: float) -> np.ndarray:
+    """Normalized per-step reward of a failed env: the raw reward 0 in its stage's units, never
+    above the stage mean (so a fail never pays in a term whose raw reward is negative)."""
+    z0 = norm(stage, np.zeros((len(stage), norm.mean.shape[1])), clip)
+    return np.minimum(z0, 0.0)
 
 
 class TbLog:
@@ -290,8 +301,11 @@ def train_teacher(
                 ro.stage[t] = torch.from_numpy(stage)
                 ro.failed[t] = torch.from_numpy(info["failed"])
                 failed, done_f = info["failed"], done.astype(np.float32)
+                fail_rn = None
+                if algo_cfg.fail_reward == "raw_zero":
+                    fail_rn = dead_state_reward(learner.rew_norm, stage, algo_cfg.reward_clip)
                 cut_r, boot_r, boot_c = trace_cuts(
-                    failed, info["stage_advanced"], rn, cost, gamma, algo_cfg.stage_credit
+                    failed, info["stage_advanced"], rn, cost, gamma, algo_cfg.stage_credit, fail_rn
                 )
                 if info["timeout"].any():  # bootstrap time-outs from the terminal state
                     sel = info["timeout"][np.flatnonzero(done)]

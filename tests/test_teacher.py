@@ -287,6 +287,36 @@ def test_trace_cuts_credit_stage_changes_not_fails():
     assert cut.tolist() == failed.tolist() and not br.any()
 
 
+def test_fail_bootstraps_the_dead_state_not_an_average_step():
+    from teacher.algorithms import StageRewardNormalizer
+    from teacher.runner import dead_state_reward, trace_cuts
+
+    norm = StageRewardNormalizer(2, 2)
+    rng = np.random.default_rng(0)
+    # stage 0: positive raw rewards (height in the air) and negative ones (energy)
+    norm.update(
+        np.zeros(1000, dtype=np.int64), np.c_[rng.normal(2.0, 1.0, 1000), -rng.random(1000)]
+    )
+    dead = dead_state_reward(norm, np.array([0, 0]), clip=50.0)
+    assert dead[0, 0] == pytest.approx(-2.0, abs=0.15)  # raw 0 is two std below the mean
+    assert dead[0, 1] == 0.0  # a fail never pays in a term whose raw reward is negative
+    assert dead_state_reward(norm, np.array([0]), clip=1.0)[0, 0] == -1.0  # clipped
+    failed = np.array([True, False])
+    rn = np.zeros((2, 2))
+    cost = np.zeros((2, 1))
+    _, br, _ = trace_cuts(failed, np.array([False, True]), rn, cost, 0.9, True, dead)
+    assert br[0, 0] == pytest.approx(dead[0, 0] / 0.1) and br[0, 1] == 0.0
+    _, br_mean, _ = trace_cuts(failed, np.array([False, True]), rn, cost, 0.9, True)
+    assert br_mean[0].tolist() == [0.0, 0.0]  # fail_reward "mean": an average step
+
+
+def test_unknown_fail_reward_is_refused():
+    from teacher.algorithms import AlgoConfig, MultiObjectivePPO
+
+    with pytest.raises(ValueError, match="fail_reward"):
+        MultiObjectivePPO(AlgoConfig(fail_reward="bogus"), 2, 1, 1, np.ones(1), np.ones(1))
+
+
 def test_reward_normalizer_skips_diverged_rows_and_clips():
     from teacher.algorithms import StageRewardNormalizer
 
