@@ -39,6 +39,11 @@ def main() -> None:
     air_t, top = np.zeros(n), np.zeros(n)
     flying = np.zeros(n, dtype=bool)
     dur, turn, half, high = [], [], [], []
+    offs = np.cumsum([0] + [size for _, size in env.obs_layout("teacher")])
+    names = [name for name, _ in env.obs_layout("teacher")]
+    k = names.index("foot_contact")
+    fc = slice(offs[k], offs[k + 1])
+    feet_down = []  # foot contacts (FR, FL, RR, RL) at a touch-down that failed
     for _ in range(args.steps):
         with torch.no_grad():
             a = actor(torch.from_numpy(obs["teacher"]))
@@ -54,6 +59,12 @@ def main() -> None:
         turn += turn0[ended].tolist()
         half += half0[ended].tolist()
         high += top[ended].tolist()
+        if "terminal_obs" in info:
+            done_ids = np.flatnonzero(done)
+            term = info["terminal_obs"]["teacher"]
+            for k, i in enumerate(done_ids):
+                if flying[i] and info["failed"][i]:
+                    feet_down.append(term[k, fc] > 0.5)
         air_t[ended], top[ended] = 0.0, 0.0
         flying = now & ~done
     if not dur:
@@ -65,6 +76,9 @@ def main() -> None:
         f"turn at the end: mean {t.mean():.2f} rad, max {t.max():.2f};",
         f"half turn reached {np.mean(half):.3f}",
     )
+    if feet_down:
+        fd = np.array(feet_down, dtype=float)
+        print(f"feet down at a failed touch-down (FR FL RR RL): {np.round(fd.mean(0), 2)}")
     print(f"highest base: mean {np.mean(high):.3f} m, max {np.max(high):.3f} m")
     print(
         "duration histogram [0,.05,.1,.2,.3,.5,1] s:",
