@@ -90,6 +90,13 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     "overrides the run's setting).",
 )
 @click.option(
+    "--epochs",
+    default=None,
+    type=click.IntRange(min=1),
+    help="PPO epochs per update (default 4; fewer trades sample reuse for throughput; "
+    "with --resume it overrides the run's value).",
+)
+@click.option(
     "--fail-reward",
     type=click.Choice(["raw_zero", "mean"]),
     default=None,
@@ -133,6 +140,7 @@ def train_teacher_cmd(
     stage_credit,
     eta,
     jc_estimate,
+    epochs,
     fail_reward,
     preferences,
     reward_clip,
@@ -165,6 +173,7 @@ def train_teacher_cmd(
         "eta": eta,
         "jc_estimate": jc_estimate,
         "fail_reward": fail_reward,
+        "epochs": epochs,
         "reward_clip": reward_clip,
     }
     overrides = {k: v for k, v in given.items() if v is not None}
