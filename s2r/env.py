@@ -59,6 +59,9 @@ class EnvConfig:
     seed: int = 0
     teacher_history: int = FRAME_HISTORY_TEACHER
     student_history: int = FRAME_HISTORY_STUDENT
+    # cap on the task's start_time range (s); None: the task's U[lo, hi]. A training
+    # curriculum: a shorter wait puts more of the batch in the stages that are hard to learn
+    start_time_max: float | None = None
 
 
 def _zero(term) -> float:
@@ -434,6 +437,8 @@ class StageEnv:
         self.trigger_time[ids] = np.nan
         self._unstable[ids] = False
         lo, hi = self.task.start_time
+        if self.cfg.start_time_max is not None:
+            hi = max(lo, min(hi, self.cfg.start_time_max))
         self.start_time[ids] = self.rng.uniform(lo, hi, k)
         for dt, _, nxt in self._interval_groups:
             nxt[ids] = dt

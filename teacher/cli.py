@@ -90,6 +90,14 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     "overrides the run's setting).",
 )
 @click.option(
+    "--start-time-max",
+    default=None,
+    type=click.FloatRange(min=0.0),
+    help="Training curriculum: cap the task's start_time wait at this many seconds (SPEC: "
+    "U[0, 5] s for the back-flip) so more of each batch is in the later stages; eval and "
+    "distill always use the task's range (with --resume it overrides the run's).",
+)
+@click.option(
     "--epochs",
     default=None,
     type=click.IntRange(min=1),
@@ -140,6 +148,7 @@ def train_teacher_cmd(
     stage_credit,
     eta,
     jc_estimate,
+    start_time_max,
     epochs,
     fail_reward,
     preferences,
@@ -183,7 +192,10 @@ def train_teacher_cmd(
         setattr(acfg, k, v)
     if reset_reward_norm and resume_dir is None:
         raise click.UsageError("--reset-reward-norm needs --resume")
-    ecfg = EnvConfig(task=task, num_envs=envs, nthread=threads, seed=seed)
+    ecfg = EnvConfig(
+        task=task, num_envs=envs, nthread=threads, seed=seed, start_time_max=start_time_max
+    )
+    env_overrides = {} if start_time_max is None else {"start_time_max": start_time_max}
     from teacher.checkpoint import CheckpointError
 
     try:
@@ -199,6 +211,7 @@ def train_teacher_cmd(
             torch_threads=threads,
             stop_after_s=stop_after,
             resume_overrides=overrides,
+            resume_env_overrides=env_overrides,
             reset_reward_norm=reset_reward_norm,
         )
     except (CheckpointError, TrainConfigError) as e:

@@ -186,6 +186,7 @@ def train_teacher(
     stop_after_s: float | None = None,
     resume_overrides: dict | None = None,
     reset_reward_norm: bool = False,
+    resume_env_overrides: dict | None = None,
 ) -> dict:
     """Train a teacher into `out`; with resume=True continue from out/checkpoint.pt
     (reset_reward_norm: forget the resumed reward statistics)."""
@@ -195,7 +196,7 @@ def train_teacher(
     state = None
     if resume:
         state = load_checkpoint(out / "checkpoint.pt", kind="teacher")
-        env_cfg = EnvConfig(**state["env"])
+        env_cfg = EnvConfig(**{**state["env"], **(resume_env_overrides or {})})
         algo_cfg = AlgoConfig(
             **{
                 **state["algo_cfg"],

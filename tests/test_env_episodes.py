@@ -233,3 +233,14 @@ def test_contact_thresholds_feet_or_calves(make_env):
         False,
     ]
     assert not s.link_contact["thigh"].any()
+
+
+def test_start_time_max_caps_the_wait():
+    from s2r.env import EnvConfig, StageEnv
+
+    env = StageEnv(EnvConfig(num_envs=64, nthread=1, start_time_max=0.5))
+    env.reset_all()
+    assert env.start_time.max() <= 0.5
+    env = StageEnv(EnvConfig(num_envs=64, nthread=1))
+    env.reset_all()
+    assert env.start_time.max() > 0.5  # the task's U[0, 5]
