@@ -51,6 +51,8 @@ class AlgoConfig:
     # failed stage's normalized units, capped at the stage mean) or "mean" (0 normalized: a
     # fail is worth an average step, as before; touching down early in the air was then free)
     fail_reward: str = "raw_zero"
+    # weight of the left/right mirror loss on the actor's mean (0: off; needs set_mirror)
+    symmetry: float = 0.0
     ppo_cost_weight: float = 0.1  # ppo: b_j = ppo_cost_weight / d_j
     # J_C estimate: "defined" (per-step mean over the stages defining the cost; a fail step
     # weighs 1/(1-gamma) steps) or "lambda_return" (released: batch mean of the lambda-return)
@@ -206,6 +208,11 @@ class MultiObjectivePPO:
         self.actor_lr = cfg.actor_lr
         # ppo baseline weights: recorded in the config and logs
         self.ppo_cost_w = cfg.ppo_cost_weight / self.d
+        self.mirror = None  # teacher.symmetry.Mirror, for cfg.symmetry > 0
+
+    def set_mirror(self, mirror) -> None:
+        """Enable the symmetry loss with this observation/action mirror."""
+        self.mirror = mirror
 
     # ------------------------------------------------------------------ acting
     @torch.no_grad()
@@ -265,6 +272,12 @@ class MultiObjectivePPO:
                 clipped = torch.clamp(ratio, 1 - cfg.clip, 1 + cfg.clip)
                 a = adv[idx]
                 loss = -torch.min(ratio * a, clipped * a).mean()
+                if cfg.symmetry > 0 and self.mirror is not None:
+                    # the mirrored state's action is the mirrored action
+                    mu_m = self.actor(self.mirror.obs(obs[idx]))
+                    sym = ((mu_m - self.mirror.act(dist.mean)) ** 2).mean()
+                    loss = loss + cfg.symmetry * sym
+                    stats["symmetry_loss"] = stats.get("symmetry_loss", 0.0) + float(sym)
                 if cfg.algo == "p3o":
                     for j in range(self.ncost):
                         ac = adv_cn[idx, j]
@@ -305,6 +318,8 @@ class MultiObjectivePPO:
         nb = max(1, stats["epochs_run"] * cfg.minibatches)
         stats["actor_loss"] /= nb
         stats["critic_loss"] /= nb
+        if "symmetry_loss" in stats:
+            stats["symmetry_loss"] /= nb
         stats["kl"] = kl_mean
         stats["actor_lr"] = self.actor_lr
         for j in range(self.ncost):

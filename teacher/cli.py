@@ -98,6 +98,13 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     "distill always use the task's range (with --resume it overrides the run's).",
 )
 @click.option(
+    "--symmetry",
+    default=None,
+    type=click.FloatRange(min=0.0),
+    help="Weight of the left/right mirror loss on the actor (Go1, tasks symmetric about "
+    "the sagittal plane such as the back-flip; default 0 off; with --resume it overrides).",
+)
+@click.option(
     "--epochs",
     default=None,
     type=click.IntRange(min=1),
@@ -149,6 +156,7 @@ def train_teacher_cmd(
     eta,
     jc_estimate,
     start_time_max,
+    symmetry,
     epochs,
     fail_reward,
     preferences,
@@ -183,6 +191,7 @@ def train_teacher_cmd(
         "jc_estimate": jc_estimate,
         "fail_reward": fail_reward,
         "epochs": epochs,
+        "symmetry": symmetry,
         "reward_clip": reward_clip,
     }
     overrides = {k: v for k, v in given.items() if v is not None}

@@ -219,6 +219,12 @@ def train_teacher(
     learner = MultiObjectivePPO(
         algo_cfg, env.teacher_obs_dim, env.J, len(task.stages), pref, thr, task.cost_defined()
     )
+    if algo_cfg.symmetry > 0:
+        from teacher.symmetry import Mirror
+
+        if task.robot != "go1":
+            raise TrainConfigError(f"the symmetry loss is defined for the Go1, not {task.robot}")
+        learner.set_mirror(Mirror(env.obs_layout("teacher"), env.J))
     step, update = 0, 0
     if state is not None:
         learner.load_state_dict(state["learner"])

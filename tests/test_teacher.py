@@ -345,3 +345,28 @@ def test_preference_override_for_unknown_term_is_a_clear_error(tmp_path):
     assert r.exit_code == 2 and "unknown reward term" in r.output and "energy" in r.output
     r = CliRunner().invoke(main, [*args, "--preference", "energy"])
     assert r.exit_code != 0 and "TERM=WEIGHT" in r.output
+
+
+def test_mirror_is_an_involution_and_matches_mirrored_physics():
+    import torch
+
+    from randomization.config import load_randomization
+    from s2r.env import EnvConfig, StageEnv
+    from teacher.symmetry import Mirror
+
+    env = StageEnv(EnvConfig(num_envs=2, nthread=1, start_time_max=0.0), load_randomization("off"))
+    m = Mirror(env.obs_layout("teacher"), env.J)
+    x = torch.randn(5, env.teacher_obs_dim)
+    assert torch.equal(m.obs(m.obs(x)), x)
+    a = torch.randn(5, env.J)
+    assert torch.equal(m.act(m.act(a)), a)
+    assert m.act(a)[0, 3] == -a[0, 0] and m.act(a)[0, 7] == a[0, 10]  # FL hip, RR thigh
+    obs = env.reset_all()["teacher"]
+    env.engine.qpos[1] = env.engine.qpos[0]  # both envs from the same (symmetric) pose
+    env.engine.qvel[1] = env.engine.qvel[0]
+    rng = np.random.default_rng(0)
+    for _ in range(15):  # env 1 gets the mirrored actions of env 0
+        a0 = torch.as_tensor(rng.normal(0.0, 2.0, env.J), dtype=torch.float32)
+        obs = env.step(torch.stack([a0, m.act(a0)]).numpy())[0]["teacher"]
+    got, want = torch.as_tensor(obs[1]), m.obs(torch.as_tensor(obs[0]))
+    assert torch.allclose(got, want, atol=0.05), (got - want).abs().max()
