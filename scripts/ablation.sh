@@ -6,7 +6,7 @@ export OPENBLAS_NUM_THREADS=1
 STEPS=${STEPS:-1e6}
 run() {  # algo seed
   out=runs/ablation/$1-s$2
-  s2r train-teacher --task go1-backflip --algo $1 --envs 256 --rollout 24 --steps "$STEPS" \
+  s2r train-teacher --task go1-backflip --algo $1 --envs 256 --rollout 24 --steps "$STEPS" --epochs 4 \
     --seed $2 --threads 1 --checkpoint-every 60 --out "$out" > "$out.log" 2>&1
 }
 for algo in comoppo ppo p3o; do

@@ -39,7 +39,7 @@ class AlgoConfig:
     critic_lr: float = 1e-3  # released 3e-4
     lr_min: float = 1e-5
     lr_max: float = 3e-3
-    epochs: int = 4  # released: 20 actor + 20 critic full-batch iterations
+    epochs: int = 2  # released: 20 actor + 20 critic full-batch iterations (4 before session 3)
     minibatches: int = 4
     eta: float = 10.0  # constraint ratio, as released
     kappa: float = 10.0  # P3O penalty

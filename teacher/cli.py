@@ -108,7 +108,7 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     "--epochs",
     default=None,
     type=click.IntRange(min=1),
-    help="PPO epochs per update (default 4; fewer trades sample reuse for throughput; "
+    help="PPO epochs per update (default 2; more reuse each sample, at the cost of throughput; "
     "with --resume it overrides the run's value).",
 )
 @click.option(
