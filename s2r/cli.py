@@ -137,7 +137,10 @@ def export_onnx_cmd(checkpoint, out, tol) -> None:
     click.echo(f"  obs {c.obs_dim} (history {c.history}), action {c.action_dim}, opset 17")
     click.echo(f"  checkpoint sha256 {c.checkpoint_sha256}")
     checks = ", ".join(f"{k} {v:.3g}" for k, v in r.errors.items())
-    click.echo(f"  max abs error onnxruntime vs torch: {r.max_error:.3g} ({checks}; tol {tol:g})")
+    click.echo(
+        f"  max error onnxruntime vs torch, |diff| / (1 + |action|): {r.max_error:.3g} "
+        f"({checks}; tol {tol:g})"
+    )
 
 
 from student.cli import distill_cmd  # noqa: E402

@@ -4,7 +4,8 @@ The graph holds the observation normalizer (its mean/std are constants of the gr
 dynamic batch, and a recurrent actor's state is explicit: 'obs' [, 'h_in'] -> 'action'
 [, 'h_out']. The PolicyContract goes into metadata_props. The file is written to a temp
 name, checked with onnxruntime against torch through the deploy wrapper, and renamed only if
-the maximum absolute error is within tolerance.
+the largest error, |onnx - torch| / (1 + |torch|) (absolute for small actions, relative for
+large ones: float32 rounding grows with the action), is within tolerance.
 
 Exporter: `torch.onnx.export(..., dynamo=False)` (TorchScript tracing) at opset 17. Checked
 on torch 2.13: the dynamo exporter also reproduces these networks, but it only emits opset
@@ -191,11 +192,18 @@ def _test_obs(net: nn.Module, shape: tuple[int, ...], rng: np.random.Generator) 
     return x.astype(np.float32)
 
 
+def _scaled_error(got: np.ndarray, want: np.ndarray) -> float:
+    """max |got - want| / (1 + |want|); NaN anywhere gives NaN."""
+    d = np.abs(got.astype(np.float64) - want) / (1.0 + np.abs(want))
+    return float(np.nan if np.isnan(d).any() else d.max())
+
+
 @torch.no_grad()
 def verify(
     path: str, net: nn.Module, seed: int = 0, steps: int = ROLLOUT_STEPS
 ) -> dict[str, float]:
-    """Max |onnxruntime - torch| through the deploy wrapper: a batch and a step-by-step rollout."""
+    """Max |onnxruntime - torch| / (1 + |torch|) through the deploy wrapper: a batch and a
+    step-by-step rollout."""
     from hardware.onnx_policy import OnnxPolicy
 
     policy = OnnxPolicy(path, robot_name=None)
@@ -209,7 +217,7 @@ def verify(
     err = 0.0
     for x in xb:
         ref, h = net(torch.from_numpy(x), h) if rec else (net(torch.from_numpy(x)), None)
-        err = max(err, float(np.abs(policy.act_batch(x) - ref.numpy()).max()))
+        err = max(err, _scaled_error(policy.act_batch(x), ref.numpy()))
     errors["batch256"] = err
     # act() step by step (batch 1, the wrapper's own state for a GRU)
     xs = _test_obs(net, (steps, c.obs_dim), rng)
@@ -219,9 +227,9 @@ def verify(
     for x in xs:
         t = torch.from_numpy(x)[None]
         ref, h = net(t, h) if rec else (net(t), None)
-        err = max(err, float(np.abs(policy.act(x) - ref[0].numpy()).max()))
+        err = max(err, _scaled_error(policy.act(x), ref[0].numpy()))
         if rec:
-            err = max(err, float(np.abs(policy.recurrent_state - h.numpy()).max()))
+            err = max(err, _scaled_error(policy.recurrent_state, h.numpy()))
     errors[f"rollout{steps}" if rec else f"steps{steps}"] = err
     return errors
 
@@ -256,7 +264,7 @@ def export_onnx(
         worst = max(errors.values())
         if not worst <= tol:  # also catches NaN
             raise ExportError(
-                f"onnxruntime differs from torch by {worst:.3g} (max abs; "
+                f"onnxruntime differs from torch by {worst:.3g} (max |diff| / (1 + |torch|); "
                 + ", ".join(f"{k} {v:.3g}" for k, v in errors.items())
                 + f"), above the tolerance {tol:g}; nothing written to {out}"
             )

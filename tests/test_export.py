@@ -344,7 +344,7 @@ def test_cli_export_prints_the_error_and_bench_runs(tmp_path):
     out = tmp_path / "exported" / "go1-backflip-student.onnx"
     r = CliRunner().invoke(main, ["export", "onnx", "--checkpoint", str(ck), "--out", str(out)])
     assert r.exit_code == 0, r.output
-    err = float(re.search(r"max abs error onnxruntime vs torch: (\S+)", r.output).group(1))
+    err = float(re.search(r"onnxruntime vs torch, .*?: (\S+)", r.output).group(1))
     assert 0 < err <= 1e-5 and out.is_file()
     args = ["bench", "policy", "--onnx", str(out), "--checkpoint", str(ck), "--iters", "200"]
     r = CliRunner().invoke(main, [*args, "--json"])
@@ -375,3 +375,14 @@ def test_deploy_wrapper_does_not_import_torch(exported):
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_scaled_error_is_relative_for_large_actions_and_catches_nan():
+    from student.export import _scaled_error
+
+    want = np.array([0.1, 50.0, -120.0])
+    rounding = want * (1 + 1e-7)  # float32 rounding of a large action
+    assert _scaled_error(rounding, want) < 1e-6
+    assert _scaled_error(want + np.array([0.0, 0.01, 0.0]), want) > 1e-5  # a real mismatch
+    assert _scaled_error(want + np.array([2e-5, 0.0, 0.0]), want) > 1e-5  # absolute when small
+    assert np.isnan(_scaled_error(np.array([np.nan, 0.0, 0.0]), want))
