@@ -63,6 +63,12 @@ class EnvConfig:
     # curriculum: a shorter wait puts more of the batch in the stages that are hard to learn
     start_time_max: float | None = None
 
+    @classmethod
+    def for_rollouts(cls, trained: dict, **overrides) -> EnvConfig:
+        """A trained policy's env settings for evaluation or distillation: training-only
+        curricula (start_time_max) off, then `overrides` applied."""
+        return cls(**{**trained, "start_time_max": None, **overrides})
+
 
 def _zero(term) -> float:
     return 0.0

@@ -31,8 +31,7 @@ def main() -> None:
     torch.set_num_threads(1)
     ck = load_checkpoint(args.checkpoint, kind="teacher")
     actor = build_actor(ck)
-    env_kw = {**ck["env"], "start_time_max": None}
-    ecfg = EnvConfig(**{**env_kw, "num_envs": args.envs, "nthread": 1, "seed": args.seed})
+    ecfg = EnvConfig.for_rollouts(ck["env"], num_envs=args.envs, nthread=1, seed=args.seed)
     env = StageEnv(ecfg, load_randomization("wtw"))
     air = env.task.stage_index("air")
     obs = env.reset_all()

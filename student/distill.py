@@ -103,9 +103,7 @@ def distill(
         seed = state["seed"]
     tck = load_checkpoint(teacher_path, kind="teacher")
     teacher = build_actor(tck)
-    # the student learns on the task's full start_time range, whatever the teacher trained on
-    env_kw = {**tck["env"], "start_time_max": None}
-    ecfg = EnvConfig(**{**env_kw, "num_envs": num_envs, "seed": seed, "nthread": nthread})
+    ecfg = EnvConfig.for_rollouts(tck["env"], num_envs=num_envs, seed=seed, nthread=nthread)
     env = StageEnv(ecfg, rand)
     if dcfg.arch == "gru":
         student: torch.nn.Module = GRUStudent(

@@ -46,9 +46,7 @@ def rollout_episodes(
 ) -> tuple[dict, dict | None]:
     """Run until each env finished one episode; returns (metrics, trace of env record_env)."""
     n = num_envs or episodes
-    # evaluation always waits the task's start_time range, whatever training used
-    env_kw = {**ckpt["env"], "start_time_max": None}
-    ecfg = EnvConfig(**{**env_kw, "num_envs": n, "seed": seed, "nthread": nthread})
+    ecfg = EnvConfig.for_rollouts(ckpt["env"], num_envs=n, seed=seed, nthread=nthread)
     env = StageEnv(ecfg, rand)
     policy = PolicyRunner(ckpt, n)
     obs = env.reset_all()

@@ -308,8 +308,8 @@ def train_teacher(
                 ro.stage[t] = torch.from_numpy(stage)
                 ro.failed[t] = torch.from_numpy(info["failed"])
                 failed, done_f = info["failed"], done.astype(np.float32)
-                fail_rn = None
-                if algo_cfg.fail_reward == "raw_zero":
+                fail_rn = None  # the dead state's value, only where an env failed
+                if algo_cfg.fail_reward == "raw_zero" and failed.any():
                     fail_rn = dead_state_reward(learner.rew_norm, stage, algo_cfg.reward_clip)
                 cut_r, boot_r, boot_c = trace_cuts(
                     failed, info["stage_advanced"], rn, cost, gamma, algo_cfg.stage_credit, fail_rn

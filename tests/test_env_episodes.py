@@ -244,3 +244,5 @@ def test_start_time_max_caps_the_wait():
     env = StageEnv(EnvConfig(num_envs=64, nthread=1))
     env.reset_all()
     assert env.start_time.max() > 0.5  # the task's U[0, 5]
+    cfg = EnvConfig.for_rollouts({"num_envs": 64, "start_time_max": 0.5}, seed=3)
+    assert cfg.start_time_max is None and cfg.num_envs == 64 and cfg.seed == 3  # eval, distill
