@@ -3,7 +3,7 @@
     python scripts/air_phases.py CHECKPOINT [--stochastic] [--envs 256] [--steps 500]
 
 Runs the teacher (deterministic, or with the training's action noise of std 1) on wtw
-randomization and prints, over every air phase that ended: its duration, the turn angle when
+randomization (or --randomization NAME) and prints, over every air phase that ended: its duration, the turn angle when
 it ended, whether the half turn was reached, and the highest base height. A diagnosis aid for
 a teacher that lifts off but does not flip yet.
 """
@@ -27,12 +27,13 @@ def main() -> None:
     ap.add_argument("--envs", type=int, default=256)
     ap.add_argument("--steps", type=int, default=500)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--randomization", default="wtw", help="preset name or JSON file")
     args = ap.parse_args()
     torch.set_num_threads(1)
     ck = load_checkpoint(args.checkpoint, kind="teacher")
     actor = build_actor(ck)
     ecfg = EnvConfig.for_rollouts(ck["env"], num_envs=args.envs, nthread=1, seed=args.seed)
-    env = StageEnv(ecfg, load_randomization("wtw"))
+    env = StageEnv(ecfg, load_randomization(args.randomization))
     air = env.task.stage_index("air")
     obs = env.reset_all()
     n = env.n

@@ -24,6 +24,7 @@ from teacher.modules import MLPActor, MultiHeadCritic
 ALGOS = ("comoppo", "ppo", "p3o")
 JC_ESTIMATES = ("defined", "lambda_return")
 FAIL_REWARDS = ("raw_zero", "mean")
+STAGE_TRACES = ("chain", "cut")
 
 
 @dataclass
@@ -47,6 +48,12 @@ class AlgoConfig:
     hidden: tuple[int, ...] = (256, 128, 64)
     max_grad_norm: float = 1.0
     stage_credit: bool = True  # a stage change credits r/(1-gamma); a fail charges c/(1-gamma)
+    # the reward trace at a stage change: "chain" (released code: every normalized reward is
+    # shifted by +1 std, so a fail, which bootstraps 0, is one std below every stage's mean
+    # per step; a stage change credits r/(1-gamma) and the trace goes on into the next stage,
+    # so an earlier stage sees what it leads to) or "cut" (sessions 1-3: the trace stops at a
+    # stage change, each stage sees only its own rewards; a fail bootstraps `fail_reward`)
+    stage_trace: str = "chain"
     # reward value of a fail: "raw_zero" (the dead state earns raw reward 0 from then on, in the
     # failed stage's normalized units, capped at the stage mean) or "mean" (0 normalized: a
     # fail is worth an average step, as before; touching down early in the air was then free)
@@ -186,6 +193,8 @@ class MultiObjectivePPO:
             raise ValueError(f"unknown algorithm {cfg.algo!r}; choose from {ALGOS}")
         if cfg.jc_estimate not in JC_ESTIMATES:
             raise ValueError(f"unknown jc_estimate {cfg.jc_estimate!r}; choose {JC_ESTIMATES}")
+        if cfg.stage_trace not in STAGE_TRACES:
+            raise ValueError(f"unknown stage_trace {cfg.stage_trace!r}; choose {STAGE_TRACES}")
         if cfg.fail_reward not in FAIL_REWARDS:
             raise ValueError(f"unknown fail_reward {cfg.fail_reward!r}; choose {FAIL_REWARDS}")
         self.cfg = cfg

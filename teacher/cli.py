@@ -59,9 +59,9 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
 )
 @click.option(
     "--randomization",
-    default="wtw",
-    show_default=True,
-    help="Preset (wtw, off, wide) or JSON file.",
+    default=None,
+    help="Preset (wtw, off, wide) or JSON file (default wtw; with --resume it replaces the "
+    "run's, e.g. a curriculum that trains on nominal physics first, then on wtw).",
 )
 @click.option(
     "--released-hparams",
@@ -112,6 +112,15 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     "with --resume it overrides the run's value).",
 )
 @click.option(
+    "--stage-trace",
+    type=click.Choice(["chain", "cut"]),
+    default=None,
+    help="chain (default, the released code): a stage change credits r/(1-gamma) and the "
+    "reward trace goes on, so a stage sees the stages it leads to, and a fail is one std "
+    "below every stage's mean per step; cut (sessions 1-3): the trace ends at a stage "
+    "change and a fail bootstraps --fail-reward (with --resume it overrides the run's).",
+)
+@click.option(
     "--fail-reward",
     type=click.Choice(["raw_zero", "mean"]),
     default=None,
@@ -158,6 +167,7 @@ def train_teacher_cmd(
     start_time_max,
     symmetry,
     epochs,
+    stage_trace,
     fail_reward,
     preferences,
     reward_clip,
@@ -180,7 +190,7 @@ def train_teacher_cmd(
         raise click.UsageError("give --out DIR for a new run or --resume DIR")
 
     try:
-        rand = load_randomization(randomization)
+        rand = load_randomization(randomization or "wtw")
     except RandomizationError as e:
         raise click.BadParameter(str(e), param_hint="--randomization") from None
     acfg = AlgoConfig.released(algo) if released_hparams else AlgoConfig(algo=algo)
@@ -193,6 +203,7 @@ def train_teacher_cmd(
         "epochs": epochs,
         "symmetry": symmetry,
         "reward_clip": reward_clip,
+        "stage_trace": stage_trace,
     }
     overrides = {k: v for k, v in given.items() if v is not None}
     if preferences:
@@ -222,6 +233,7 @@ def train_teacher_cmd(
             resume_overrides=overrides,
             resume_env_overrides=env_overrides,
             reset_reward_norm=reset_reward_norm,
+            resume_randomization=rand if randomization is not None else None,
         )
     except (CheckpointError, TrainConfigError) as e:
         click.echo(f"error: {e}", err=True)

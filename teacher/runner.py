@@ -61,16 +61,18 @@ def trace_cuts(
     gamma: float,
     stage_credit: bool,
     fail_rn: np.ndarray | None = None,
+    chain: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(reward cut, reward bootstrap, cost bootstrap) of one step, before time-outs.
 
     A fail ends both traces: cost charge c/(1-gamma); reward bootstrap fail_rn/(1-gamma), the
-    normalized per-step reward of the dead state (None: 0, the stage's mean). With stage
-    credit a stage change also ends the reward trace, crediting the step's normalized reward
-    r/(1-gamma); a fail is never credited.
+    normalized per-step reward of the dead state (None: 0). With stage credit a stage change
+    credits the step's normalized reward r/(1-gamma); a fail is never credited. With chain
+    (the released code) the reward trace goes on into the next stage after the credit;
+    without, it ends there and each stage sees only its own rewards.
     """
     credited = advanced & ~failed
-    cut_r = failed | credited if stage_credit else failed.copy()
+    cut_r = failed | credited if stage_credit and not chain else failed.copy()
     boot_r = np.zeros_like(rn)
     boot_c = np.zeros_like(cost)
     boot_c[failed] = cost[failed] / (1 - gamma)
@@ -187,9 +189,11 @@ def train_teacher(
     resume_overrides: dict | None = None,
     reset_reward_norm: bool = False,
     resume_env_overrides: dict | None = None,
+    resume_randomization: RandomizationConfig | None = None,
 ) -> dict:
     """Train a teacher into `out`; with resume=True continue from out/checkpoint.pt
-    (reset_reward_norm: forget the resumed reward statistics)."""
+    (reset_reward_norm: forget the resumed reward statistics; resume_randomization: replace
+    the run's randomization)."""
     torch.set_num_threads(torch_threads)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -199,12 +203,13 @@ def train_teacher(
         env_cfg = EnvConfig(**{**state["env"], **(resume_env_overrides or {})})
         algo_cfg = AlgoConfig(
             **{
+                "stage_trace": "cut",  # runs from before the option had the cut trace
                 **state["algo_cfg"],
                 "hidden": tuple(state["algo_cfg"]["hidden"]),
                 **(resume_overrides or {}),
             }
         )
-        rand = RandomizationConfig.from_dict(state["randomization"])
+        rand = resume_randomization or RandomizationConfig.from_dict(state["randomization"])
         total_steps = max(total_steps, state["step"])
     env = StageEnv(env_cfg, rand)
     task = env.task
@@ -302,6 +307,9 @@ def train_teacher(
                 # a diverged simulation's rewards stay out of the statistics (and are clipped)
                 learner.rew_norm.update(stage, rew, ~info["unstable"])
                 rn = learner.rew_norm(stage, rew, algo_cfg.reward_clip)
+                chain = algo_cfg.stage_trace == "chain"
+                if chain:  # released: 0.1 z + 0.1, in std units; the dead state earns 0
+                    rn = rn + 1.0
                 ro.obs[t], ro.actions[t], ro.logp[t] = obs, a, logp
                 ro.v_r[t], ro.v_c[t] = v_r, v_c
                 ro.costs[t] = torch.from_numpy(cost).float()
@@ -309,10 +317,17 @@ def train_teacher(
                 ro.failed[t] = torch.from_numpy(info["failed"])
                 failed, done_f = info["failed"], done.astype(np.float32)
                 fail_rn = None  # the dead state's value, only where an env failed
-                if algo_cfg.fail_reward == "raw_zero" and failed.any():
+                if not chain and algo_cfg.fail_reward == "raw_zero" and failed.any():
                     fail_rn = dead_state_reward(learner.rew_norm, stage, algo_cfg.reward_clip)
                 cut_r, boot_r, boot_c = trace_cuts(
-                    failed, info["stage_advanced"], rn, cost, gamma, algo_cfg.stage_credit, fail_rn
+                    failed,
+                    info["stage_advanced"],
+                    rn,
+                    cost,
+                    gamma,
+                    algo_cfg.stage_credit,
+                    fail_rn,
+                    chain,
                 )
                 if info["timeout"].any():  # bootstrap time-outs from the terminal state
                     sel = info["timeout"][np.flatnonzero(done)]

@@ -287,6 +287,36 @@ def test_trace_cuts_credit_stage_changes_not_fails():
     assert cut.tolist() == failed.tolist() and not br.any()
 
 
+def test_chain_trace_credits_a_stage_change_and_goes_on():
+    from teacher.algorithms import gae
+    from teacher.runner import trace_cuts
+
+    failed = np.array([False, False, True])
+    advanced = np.array([False, True, False])
+    rn = np.array([[1.0], [2.0], [3.0]])  # already shifted by +1 (chain)
+    cost = np.zeros((3, 1))
+    cut, br, _ = trace_cuts(failed, advanced, rn, cost, 0.9, True, None, chain=True)
+    assert cut.tolist() == [False, False, True]  # only the fail ends the trace
+    assert br[:, 0] == pytest.approx([0.0, 20.0, 0.0])  # credit r/(1-gamma); dead state 0
+    # one env, two steps: a stage change at t=0, then V(s_1) still reaches s_0's return
+    rew = torch.tensor([[[2.0]], [[0.0]]])
+    values = torch.tensor([[[0.0]], [[5.0]], [[7.0]]])
+    cut_t = torch.tensor([[0.0], [1.0]])
+    boot = torch.tensor([[[20.0]], [[0.0]]])
+    _, ret = gae(rew, values, cut_t, boot, 0.9, 1.0)
+    # step 0: 2 + 0.9 * 20 (the credit) + 0.9 * (return of step 1 = 0 + 0.9 * 0)
+    assert float(ret[0, 0, 0]) == pytest.approx(2 + 18 + 0.9 * 0.0)
+    _, ret_td = gae(rew, values, cut_t, boot, 0.9, 0.0)
+    assert float(ret_td[0, 0, 0]) == pytest.approx(2 + 0.9 * (5.0 + 20.0))  # V(s_1) kept
+
+
+def test_unknown_stage_trace_is_refused():
+    from teacher.algorithms import AlgoConfig, MultiObjectivePPO
+
+    with pytest.raises(ValueError, match="stage_trace"):
+        MultiObjectivePPO(AlgoConfig(stage_trace="bogus"), 2, 1, 1, np.ones(1), np.ones(1))
+
+
 def test_fail_bootstraps_the_dead_state_not_an_average_step():
     from teacher.algorithms import StageRewardNormalizer
     from teacher.runner import dead_state_reward, trace_cuts
