@@ -3,9 +3,9 @@
     python scripts/air_phases.py CHECKPOINT [--stochastic] [--envs 256] [--steps 500]
 
 Runs the teacher (deterministic, or with the training's action noise of std 1) on wtw
-randomization (or --randomization NAME) and prints, over every air phase that ended: its duration, the turn angle when
-it ended, whether the half turn was reached, and the highest base height. A diagnosis aid for
-a teacher that lifts off but does not flip yet.
+randomization (or --randomization NAME) and prints, over every air phase that ended: its
+duration, the turn angle when it ended, whether the half turn was reached, and the highest
+base height. A diagnosis aid for a teacher that lifts off but does not flip yet.
 """
 
 from __future__ import annotations
