@@ -262,6 +262,7 @@ def train_teacher(
     ro = Rollout(T, N, env.teacher_obs_dim, env.J, learner.nrew, learner.ncost)
     eplog = EpisodeLog(len(task.stages), learner.ncost)
     gamma = algo_cfg.gamma
+    chain = algo_cfg.stage_trace == "chain"  # the reward trace goes on across stage changes
     obs = torch.from_numpy(env.reset_all()["teacher"])
     t_start = time.time()
     last_ckpt = time.time()
@@ -307,7 +308,6 @@ def train_teacher(
                 # a diverged simulation's rewards stay out of the statistics (and are clipped)
                 learner.rew_norm.update(stage, rew, ~info["unstable"])
                 rn = learner.rew_norm(stage, rew, algo_cfg.reward_clip)
-                chain = algo_cfg.stage_trace == "chain"
                 if chain:  # released: 0.1 z + 0.1, in std units; the dead state earns 0
                     rn = rn + 1.0
                 ro.obs[t], ro.actions[t], ro.logp[t] = obs, a, logp
