@@ -13,6 +13,7 @@ e.g. python scripts/deploy_can_fake.py -o friction=0.8 -- \
 from __future__ import annotations
 
 import sys
+import time
 
 from hardware.cli import _opts, main
 from hardware.driver import make_config
@@ -40,6 +41,10 @@ def run(argv: list[str]) -> int:
         except SystemExit as e:
             return int(e.code or 0)
     finally:
+        # let the bus thread answer the last frames (damping, exit motor mode) before stopping
+        t_end = time.monotonic() + 1.0
+        while bus.frames["exit"] < bus.frames["enter"] and time.monotonic() < t_end:
+            time.sleep(0.01)
         bus.stop()
         print("fake motor bus frames: " + str(bus.frames))
     return 0
