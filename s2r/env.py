@@ -15,7 +15,7 @@ step of the control period.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -62,12 +62,20 @@ class EnvConfig:
     # cap on the task's start_time range (s); None: the task's U[lo, hi]. A training
     # curriculum: a shorter wait puts more of the batch in the stages that are hard to learn
     start_time_max: float | None = None
+    # passive joint damping of the model (see ContactConfig); None: the Menagerie's. Runs
+    # saved before the option existed trained with the Menagerie's and load with None
+    joint_damping: float | None = 0.0
+
+    @classmethod
+    def from_saved(cls, saved: dict, **overrides) -> EnvConfig:
+        """The settings a checkpoint recorded (older ones: their physics), then `overrides`."""
+        return cls(**{"joint_damping": None, **saved, **overrides})
 
     @classmethod
     def for_rollouts(cls, trained: dict, **overrides) -> EnvConfig:
         """A trained policy's env settings for evaluation or distillation: training-only
         curricula (start_time_max) off, then `overrides` applied."""
-        return cls(**{**trained, "start_time_max": None, **overrides})
+        return cls.from_saved(trained, start_time_max=None, **overrides)
 
 
 def _zero(term) -> float:
@@ -138,7 +146,8 @@ class StageEnv:
         self.task = task or get_task(cfg.task)
         self.robot = get_robot(self.task.robot)
         self.rand = (randomization or RandomizationConfig()).validate()
-        self.model = build_model(self.robot, ContactConfig.named(cfg.contact))
+        contact = replace(ContactConfig.named(cfg.contact), joint_damping=cfg.joint_damping)
+        self.model = build_model(self.robot, contact)
         self.base_body = mujoco.mj_name2id(
             self.model, mujoco.mjtObj.mjOBJ_BODY, self.robot.base_body
         )

@@ -180,6 +180,11 @@ class ContactConfig:
     ls_iterations: int = 8
     self_collision: bool = False
     timestep: float = 0.005
+    # passive joint damping (N m s/rad) replacing the Menagerie's (hip 1, thigh/calf 2, there
+    # to go with its kp-100 position servos); None keeps it. The paper's PD law brings its own
+    # Kd 0.5, and its simulator has no passive damping: with the Menagerie's on top a full push
+    # reaches half the take-off speed (docs/simulator.md)
+    joint_damping: float | None = 0.0
 
     @classmethod
     def menagerie(cls) -> ContactConfig:
@@ -191,6 +196,7 @@ class ContactConfig:
             iterations=100,
             ls_iterations=50,
             self_collision=True,
+            joint_damping=None,
         )
 
     @classmethod
@@ -278,6 +284,9 @@ def build_spec(robot: RobotSpec, contact: ContactConfig | None = None) -> mujoco
             # robot geoms collide with the floor only: floor has contype 1, robot conaffinity 1
             g.contype, g.conaffinity = 0, 1
     floor.contype, floor.conaffinity = 1, 1
+    if contact.joint_damping is not None:
+        for name in robot.joint_names:
+            spec.joint(name).damping = [contact.joint_damping, 0.0, 0.0]  # linear term only
     # paper's PD law as a MuJoCo general actuator, evaluated every physics step:
     # tau = clip(kp * ctrl - kp * q - kd * qd, +-limit); strength and gain factors scale prm
     for a in list(spec.actuators):

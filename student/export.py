@@ -72,7 +72,7 @@ def _env_config(ckpt: dict):
     known = {f.name for f in fields(EnvConfig)}
     env = {k: v for k, v in dict(ckpt.get("env") or {}).items() if k in known}
     env.update(task=ckpt["task"], num_envs=1, nthread=1, engine="cpu")
-    return EnvConfig(**env)
+    return EnvConfig.from_saved(env)
 
 
 def _action_lag(ckpt: dict) -> int:

@@ -8,6 +8,19 @@ import sys
 import click
 
 
+def _parse_damping(text: str) -> float | None:
+    """'menagerie' -> None (keep the model's), else a non-negative float."""
+    if text.strip().lower() == "menagerie":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise click.BadParameter(f"{text!r} is neither a number nor 'menagerie'") from None
+    if not value >= 0.0:
+        raise click.BadParameter(f"joint damping must be >= 0, got {text!r}")
+    return value
+
+
 def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     """TERM=W pairs of --preference as a dict; a malformed or negative weight is refused."""
     pref = {}
@@ -90,6 +103,13 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     "overrides the run's setting).",
 )
 @click.option(
+    "--joint-damping",
+    default=None,
+    help="Passive joint damping of the model in N m s/rad (default 0: the paper's PD law "
+    "alone), or 'menagerie' for the Menagerie's (hip 1, thigh/calf 2); with --resume it "
+    "replaces the run's physics.",
+)
+@click.option(
     "--start-time-max",
     default=None,
     type=click.FloatRange(min=0.0),
@@ -165,6 +185,7 @@ def train_teacher_cmd(
     eta,
     jc_estimate,
     start_time_max,
+    joint_damping,
     symmetry,
     epochs,
     stage_trace,
@@ -212,10 +233,10 @@ def train_teacher_cmd(
         setattr(acfg, k, v)
     if reset_reward_norm and resume_dir is None:
         raise click.UsageError("--reset-reward-norm needs --resume")
-    ecfg = EnvConfig(
-        task=task, num_envs=envs, nthread=threads, seed=seed, start_time_max=start_time_max
-    )
     env_overrides = {} if start_time_max is None else {"start_time_max": start_time_max}
+    if joint_damping is not None:
+        env_overrides["joint_damping"] = _parse_damping(joint_damping)
+    ecfg = EnvConfig(task=task, num_envs=envs, nthread=threads, seed=seed, **env_overrides)
     from teacher.checkpoint import CheckpointError
 
     try:

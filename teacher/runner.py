@@ -200,7 +200,7 @@ def train_teacher(
     state = None
     if resume:
         state = load_checkpoint(out / "checkpoint.pt", kind="teacher")
-        env_cfg = EnvConfig(**{**state["env"], **(resume_env_overrides or {})})
+        env_cfg = EnvConfig.from_saved(state["env"], **(resume_env_overrides or {}))
         algo_cfg = AlgoConfig(
             **{
                 "stage_trace": "cut",  # runs from before the option had the cut trace

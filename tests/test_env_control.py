@@ -250,3 +250,31 @@ def test_shared_formula_cache_gives_the_same_values(make_env):
     np.testing.assert_array_equal(
         b, evaluate_stagewise(t.costs, env.stage, s, t.stages, lambda x: x.threshold)
     )
+
+
+def test_joint_damping_is_the_pd_law_alone_unless_asked(make_env):
+    from s2r.env import EnvConfig
+    from s2r.robots import GO1, ContactConfig, build_model
+
+    # the paper's PD brings Kd; the model adds no passive damping by default
+    assert np.all(build_model(GO1).dof_damping[6:] == 0.0)
+    menagerie = build_model(GO1, ContactConfig(joint_damping=None)).dof_damping[6:]
+    assert np.allclose(menagerie, [1.0, 2.0, 2.0] * 4)
+    assert np.all(make_env().model.dof_damping[6:] == 0.0)
+    assert np.allclose(make_env(joint_damping=None).model.dof_damping[6:], menagerie)
+    assert np.allclose(make_env(joint_damping=0.7).model.dof_damping[6:], 0.7)
+    # checkpoints from before the option trained with the Menagerie's damping
+    assert EnvConfig.from_saved({"task": "go1-backflip"}).joint_damping is None
+    assert EnvConfig.from_saved({"task": "go1-backflip", "joint_damping": 0.0}).joint_damping == 0
+    assert EnvConfig.for_rollouts({}).joint_damping is None
+
+
+def test_passive_damping_slows_a_saturated_swing(make_env):
+    """Same saturated torque on every joint: the damped legs end the swing slower."""
+    speeds = []
+    for damping in (0.0, None):
+        env = make_env(num_envs=1, joint_damping=damping)
+        env.engine.ctrl[:] = env.q0 + 3.0  # far beyond reach: torques at their limit
+        env.engine.step(10)
+        speeds.append(np.abs(env.engine.qvel[0, 6:]).mean())
+    assert speeds[1] < 0.8 * speeds[0]

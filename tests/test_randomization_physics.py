@@ -113,7 +113,9 @@ def test_com_offset_moves_body_ipos_and_the_load(make_env):
 
 
 def test_restitution_changes_the_bounce(make_env):
-    env = make_env(num_envs=3, rand=only(restitution={"hi": 0.9}))
+    # the Menagerie's joint damping keeps the legs stiff: with the paper's PD alone a 0.8 m
+    # drop folds them until the base touches (a fail, which resets the episode)
+    env = make_env(num_envs=3, rand=only(restitution={"hi": 0.9}), joint_damping=None)
     env.set_params({"restitution": [0.0, 0.4, 0.9]})
     sol = env.engine.per_env("geom_solref")[:, 0]
     np.testing.assert_allclose(sol[0], [0.02, 1.0])  # e = 0: the nominal contact

@@ -375,6 +375,10 @@ def test_preference_override_for_unknown_term_is_a_clear_error(tmp_path):
     assert r.exit_code == 2 and "unknown reward term" in r.output and "energy" in r.output
     r = CliRunner().invoke(main, [*args, "--preference", "energy"])
     assert r.exit_code != 0 and "TERM=WEIGHT" in r.output
+    r = CliRunner().invoke(main, [*args, "--joint-damping", "-1"])
+    assert r.exit_code != 0 and "joint damping must be >= 0" in r.output
+    r = CliRunner().invoke(main, [*args, "--joint-damping", "soft"])
+    assert r.exit_code != 0 and "neither a number nor 'menagerie'" in r.output
 
 
 def test_mirror_is_an_involution_and_matches_mirrored_physics():
@@ -392,11 +396,19 @@ def test_mirror_is_an_involution_and_matches_mirrored_physics():
     assert torch.equal(m.act(m.act(a)), a)
     assert m.act(a)[0, 3] == -a[0, 0] and m.act(a)[0, 7] == a[0, 10]  # FL hip, RR thigh
     obs = env.reset_all()["teacher"]
-    env.engine.qpos[1] = env.engine.qpos[0]  # both envs from the same (symmetric) pose
-    env.engine.qvel[1] = env.engine.qvel[0]
+    # both envs from the same left/right symmetric state: the default pose, at rest
+    env.engine.qpos[:, 7:] = env.q0
+    env.engine.qpos[:, 3:7] = [1.0, 0.0, 0.0, 0.0]
+    env.engine.qpos[1, :3] = env.engine.qpos[0, :3]
+    env.engine.qvel[:] = 0.0
     rng = np.random.default_rng(0)
-    for _ in range(15):  # env 1 gets the mirrored actions of env 0
+    # env 1 gets the mirrored actions of env 0; 3 steps: the contacts of violent random
+    # actions are chaotic, and the model is not exactly symmetric (its trunk CoM sits 2 mm
+    # to the left), so without
+    # passive damping the two drift apart by ~0.1 after 15 steps
+    for _ in range(3):
         a0 = torch.as_tensor(rng.normal(0.0, 2.0, env.J), dtype=torch.float32)
         obs = env.step(torch.stack([a0, m.act(a0)]).numpy())[0]["teacher"]
     got, want = torch.as_tensor(obs[1]), m.obs(torch.as_tensor(obs[0]))
     assert torch.allclose(got, want, atol=0.05), (got - want).abs().max()
+    assert (got - torch.as_tensor(obs[0])).abs().max() > 1.0  # and mirroring matters
