@@ -185,6 +185,8 @@ class ContactConfig:
     # Kd 0.5, and its simulator has no passive damping: with the Menagerie's on top a full push
     # reaches half the take-off speed (docs/simulator.md)
     joint_damping: float | None = 0.0
+    # solimp of the foot geoms; None keeps the Menagerie's soft Go1 foot (0.015 1 0.023)
+    foot_solimp: tuple[float, ...] | None = None
 
     @classmethod
     def menagerie(cls) -> ContactConfig:
@@ -200,12 +202,24 @@ class ContactConfig:
         )
 
     @classmethod
+    def elliptic(cls) -> ContactConfig:
+        """`fast`'s solver with the elliptic cone and MuJoCo's stiff default solimp on the
+        feet. The pyramidal cone softens the normal as friction grows, and with the soft
+        Menagerie foot a Go1 on friction 2.8 sinks 20 mm, far enough for the shank capsule
+        above the foot to touch the floor: spurious body contacts (docs/simulator.md)."""
+        return cls(cone="elliptic", foot_solimp=(0.9, 0.95, 0.001))
+
+    @classmethod
     def named(cls, name: str) -> ContactConfig:
         if name == "fast":
             return cls()
+        if name == "elliptic":
+            return cls.elliptic()
         if name == "menagerie":
             return cls.menagerie()
-        raise ValueError(f"unknown contact preset {name!r}; use 'fast' or 'menagerie'")
+        raise ValueError(
+            f"unknown contact preset {name!r}; use 'elliptic', 'fast' or 'menagerie'"
+        )
 
 
 def menagerie_scene(robot: RobotSpec) -> Path:
@@ -284,6 +298,11 @@ def build_spec(robot: RobotSpec, contact: ContactConfig | None = None) -> mujoco
             # robot geoms collide with the floor only: floor has contype 1, robot conaffinity 1
             g.contype, g.conaffinity = 0, 1
     floor.contype, floor.conaffinity = 1, 1
+    if contact.foot_solimp is not None:
+        for foot in robot.feet:
+            if foot.startswith("geom:"):
+                g = spec.geom(foot[5:])
+                g.solimp = list(contact.foot_solimp) + list(g.solimp[len(contact.foot_solimp) :])
     if contact.joint_damping is not None:
         for name in robot.joint_names:
             spec.joint(name).damping = [contact.joint_damping, 0.0, 0.0]  # linear term only

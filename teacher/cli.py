@@ -103,6 +103,13 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     "overrides the run's setting).",
 )
 @click.option(
+    "--contact",
+    default=None,
+    type=click.Choice(["elliptic", "fast", "menagerie"]),
+    help="Contact model preset (docs/simulator.md; default fast); with --resume it replaces "
+    "the run's.",
+)
+@click.option(
     "--joint-damping",
     default=None,
     help="Passive joint damping of the model in N m s/rad (default 0: the paper's PD law "
@@ -186,6 +193,7 @@ def train_teacher_cmd(
     jc_estimate,
     start_time_max,
     joint_damping,
+    contact,
     symmetry,
     epochs,
     stage_trace,
@@ -236,6 +244,8 @@ def train_teacher_cmd(
     env_overrides = {} if start_time_max is None else {"start_time_max": start_time_max}
     if joint_damping is not None:
         env_overrides["joint_damping"] = _parse_damping(joint_damping)
+    if contact is not None:
+        env_overrides["contact"] = contact
     ecfg = EnvConfig(task=task, num_envs=envs, nthread=threads, seed=seed, **env_overrides)
     from teacher.checkpoint import CheckpointError
 

@@ -250,3 +250,20 @@ def test_wtw_defaults_in_one_env(make_env):
         assert p[name].min() >= lo and p[name].max() <= hi, name
     assert (p["action_lag"] == 6).all()
     assert (p["com_offset"] == 0).all() and (p["kp_factor"] == 1).all()
+
+
+def test_high_friction_sinks_the_pyramidal_foot_until_the_shank_touches(make_env):
+    """MuJoCo's pyramidal cone softens the normal as friction grows: on friction 2.8 the soft
+    Menagerie foot sinks until the shank capsule above it touches the floor, a body contact
+    while just standing. The 'elliptic' preset (elliptic cone, stiff feet) has none."""
+    calf = {}
+    for contact in ("fast", "elliptic"):
+        env = make_env(num_envs=2, rand=only(friction={}), contact=contact)
+        env.set_params({"friction": [0.8, 2.8]})
+        touched = np.zeros(2)
+        for _ in range(40):
+            env.step(zeros(env))
+            touched += env.state.link_contact["calf"]
+        calf[contact] = touched
+    assert calf["fast"][0] == 0 and calf["fast"][1] > 10
+    assert calf["elliptic"].sum() == 0
