@@ -27,7 +27,7 @@ PASSIVE_KD = 0.3  # N m s/rad of a motor in the SDK's mode 0x00
 class SimConfig:
     """Physics of the simulated robot: where it differs from the training sim."""
 
-    contact: str = "fast"  # 'fast' (as in training) | 'menagerie'
+    contact: str = "elliptic"  # ContactConfig preset: elliptic (training) | fast | menagerie
     friction: float = 0.8  # sliding friction of every geom (training: U[0.1, 3])
     motor_strength: float = 0.95  # scales every motor torque
     added_mass: float = 1.0  # kg on the trunk (a battery, a payload)

@@ -34,7 +34,7 @@ def bench_sim(
     seconds: float,
     nthread: int = 2,
     randomization: RandomizationConfig | None = None,
-    contact: str = "fast",
+    contact: str = "elliptic",
     action_std: float = 0.5,
     seed: int = 0,
 ) -> dict:
@@ -118,7 +118,7 @@ def bench_sim(
 
 def bench_contact(
     robot: str = "go1",
-    contact: str | ContactConfig = "fast",
+    contact: str | ContactConfig = "elliptic",
     mode: str = "stand",
     num_envs: int = 256,
     seconds: float = 3.0,
@@ -202,6 +202,7 @@ def _main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     presets = {
+        "elliptic": "elliptic",
         "fast": "fast",
         "fast-4-iterations": replace(ContactConfig(), iterations=4),
         "menagerie": "menagerie",

@@ -68,9 +68,9 @@ def bench() -> None:
 @click.option("--threads", default=2, show_default=True, help="MuJoCo batch threads.")
 @click.option(
     "--contact",
-    default="fast",
+    default="elliptic",
     show_default=True,
-    type=click.Choice(["fast", "menagerie"]),
+    type=click.Choice(["elliptic", "fast", "menagerie"]),
     help="Contact model preset.",
 )
 @click.option(

@@ -64,7 +64,7 @@ class CompareError(ValueError):
 class Physics:
     """Physics of the comparison simulation; the defaults are the training model's nominal."""
 
-    contact: str = "fast"  # ContactConfig preset
+    contact: str = "elliptic"  # ContactConfig preset
     friction: float | None = None  # sliding friction of every geom; None: the model's own
     motor_strength: float = 1.0  # scales every motor torque
     kp_factor: float = 1.0

@@ -54,7 +54,7 @@ class EnvConfig:
     decimation: int = 4
     action_clip: float = 10.0
     ema: float = 0.5  # q* = ema (q0 + scale a) + (1 - ema) q*_prev
-    contact: str = "fast"
+    contact: str = "elliptic"  # ContactConfig preset; runs saved before session 5: "fast"
     engine: str = "cpu"
     seed: int = 0
     teacher_history: int = FRAME_HISTORY_TEACHER

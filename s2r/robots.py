@@ -217,9 +217,7 @@ class ContactConfig:
             return cls.elliptic()
         if name == "menagerie":
             return cls.menagerie()
-        raise ValueError(
-            f"unknown contact preset {name!r}; use 'elliptic', 'fast' or 'menagerie'"
-        )
+        raise ValueError(f"unknown contact preset {name!r}; use 'elliptic', 'fast' or 'menagerie'")
 
 
 def menagerie_scene(robot: RobotSpec) -> Path:

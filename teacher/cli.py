@@ -106,7 +106,7 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     "--contact",
     default=None,
     type=click.Choice(["elliptic", "fast", "menagerie"]),
-    help="Contact model preset (docs/simulator.md; default fast); with --resume it replaces "
+    help="Contact model preset (docs/simulator.md; default elliptic); with --resume it replaces "
     "the run's.",
 )
 @click.option(

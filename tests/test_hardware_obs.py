@@ -23,7 +23,10 @@ def test_observation_matches_the_simulator() -> None:
     rng = np.random.default_rng(0)
     obs = env.reset_all()["student"][0]
     last = np.zeros(12)
+    done = np.zeros(1, dtype=bool)
     for step in range(25):
+        if done[0]:  # random actions may end the episode: the env's history restarts
+            break
         e = env.engine
         frame = ob.frame(
             e.qpos[0, 3:7], e.qpos[0, env.qadr], e.qvel[0, env.vadr], last, env.command[0]
@@ -35,7 +38,9 @@ def test_observation_matches_the_simulator() -> None:
             assert np.allclose(mine.reshape(10, 42), mine[:42])
         a = rng.normal(0, 3, 12)
         last = np.clip(a, -10, 10)
-        obs = env.step(a[None])[0]["student"][0]
+        out, _, _, done, _ = env.step(a[None])
+        obs = out["student"][0]
+    assert step >= 15, f"the episode ended after {step} steps"
 
 
 @pytest.mark.parametrize("t", [None, -0.5, -1e-9, 0.0, 0.1, 0.2 - 1e-9, 0.2, 0.35, 7.0])
