@@ -45,6 +45,7 @@ def main() -> None:
     k = names.index("foot_contact")
     fc = slice(offs[k], offs[k + 1])
     feet_down = []  # foot contacts (FR, FL, RR, RL) at a touch-down that failed
+    lift = []  # at take-off: world v_z, body w_y, turn so far, height, pitch of x_B
     for _ in range(args.steps):
         with torch.no_grad():
             a = actor(torch.from_numpy(obs["teacher"]))
@@ -53,6 +54,14 @@ def main() -> None:
         turn0, half0 = env.turn.copy(), env.half_turned.copy()
         obs, _, _, done, info = env.step(a.numpy())
         now = info["stage"] == air
+        up = np.flatnonzero(now & ~flying & ~done)  # took off this step
+        if len(up):
+            st = env.state
+            vz = np.einsum("nj,nj->n", st.rot[up, 2, :], st.lin_vel[up])  # world z velocity
+            pitch = np.arcsin(np.clip(st.rot[up, 2, 0], -1, 1))  # nose-up angle of x_B
+            lift += np.stack(
+                [vz, st.ang_vel[up, 1], env.turn[up], st.height[up], pitch], 1
+            ).tolist()
         air_t[now] += env.dt
         top[now] = np.maximum(top[now], env.state.height[now])
         ended = np.flatnonzero(flying & (~now | done))
@@ -80,6 +89,15 @@ def main() -> None:
     if feet_down:
         fd = np.array(feet_down, dtype=float)
         print(f"feet down at a failed touch-down (FR FL RR RL): {np.round(fd.mean(0), 2)}")
+    if lift:
+        L = np.array(lift)
+        print(
+            f"at take-off ({len(L)}): world v_z {L[:, 0].mean():.2f} m/s",
+            f"(max {L[:, 0].max():.2f}),",
+            f"w_y {L[:, 1].mean():.2f} rad/s (min {L[:, 1].min():.2f}),",
+            f"turn {L[:, 2].mean():.2f} rad, height {L[:, 3].mean():.3f} m,",
+            f"pitch {L[:, 4].mean():.2f} rad",
+        )
     print(f"highest base: mean {np.mean(high):.3f} m, max {np.max(high):.3f} m")
     print(
         "duration histogram [0,.05,.1,.2,.3,.5,1] s:",

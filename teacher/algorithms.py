@@ -60,6 +60,10 @@ class AlgoConfig:
     fail_reward: str = "raw_zero"
     # weight of the left/right mirror loss on the actor's mean (0: off; needs set_mirror)
     symmetry: float = 0.0
+    # 0: the loss is symmetry * mean squared mirror error. > 0: the released code's hinge,
+    # symmetry * mean |mirror error| added only while that mean exceeds this threshold
+    # (released: coefficient 10, threshold 0.2 in normalized action units)
+    symmetry_threshold: float = 0.0
     ppo_cost_weight: float = 0.1  # ppo: b_j = ppo_cost_weight / d_j
     # J_C estimate: "defined" (per-step mean over the stages defining the cost; a fail step
     # weighs 1/(1-gamma) steps) or "lambda_return" (released: batch mean of the lambda-return)
@@ -284,9 +288,14 @@ class MultiObjectivePPO:
                 if cfg.symmetry > 0 and self.mirror is not None:
                     # the mirrored state's action is the mirrored action
                     mu_m = self.actor(self.mirror.obs(obs[idx]))
-                    sym = ((mu_m - self.mirror.act(dist.mean)) ** 2).mean()
-                    loss = loss + cfg.symmetry * sym
-                    stats["symmetry_loss"] = stats.get("symmetry_loss", 0.0) + float(sym)
+                    if cfg.symmetry_threshold > 0:  # released: a hinge on the mean |error|
+                        sym = (mu_m - self.mirror.act(dist.mean).detach()).abs().mean()
+                        if sym > cfg.symmetry_threshold:
+                            loss = loss + cfg.symmetry * sym
+                    else:
+                        sym = ((mu_m - self.mirror.act(dist.mean)) ** 2).mean()
+                        loss = loss + cfg.symmetry * sym
+                    stats["symmetry_loss"] = stats.get("symmetry_loss", 0.0) + float(sym.detach())
                 if cfg.algo == "p3o":
                     for j in range(self.ncost):
                         ac = adv_cn[idx, j]

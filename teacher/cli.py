@@ -132,6 +132,14 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     "the sagittal plane such as the back-flip; default 0 off; with --resume it overrides).",
 )
 @click.option(
+    "--symmetry-threshold",
+    default=None,
+    type=click.FloatRange(min=0.0),
+    help="0 (default): the mirror loss is --symmetry x mean squared error. > 0: the released "
+    "code's constraint, --symmetry x mean |error| added only while that mean exceeds this "
+    "threshold (released: --symmetry 10 --symmetry-threshold 0.2; normalized action units).",
+)
+@click.option(
     "--epochs",
     default=None,
     type=click.IntRange(min=1),
@@ -195,6 +203,7 @@ def train_teacher_cmd(
     joint_damping,
     contact,
     symmetry,
+    symmetry_threshold,
     epochs,
     stage_trace,
     fail_reward,
@@ -231,6 +240,7 @@ def train_teacher_cmd(
         "fail_reward": fail_reward,
         "epochs": epochs,
         "symmetry": symmetry,
+        "symmetry_threshold": symmetry_threshold,
         "reward_clip": reward_clip,
         "stage_trace": stage_trace,
     }

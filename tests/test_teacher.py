@@ -412,3 +412,54 @@ def test_mirror_is_an_involution_and_matches_mirrored_physics():
     got, want = torch.as_tensor(obs[1]), m.obs(torch.as_tensor(obs[0]))
     assert torch.allclose(got, want, atol=0.05), (got - want).abs().max()
     assert (got - torch.as_tensor(obs[0])).abs().max() > 1.0  # and mirroring matters
+
+
+class _SwapMirror:
+    """A 2-D toy mirror: swaps the two observation and the two action components."""
+
+    def obs(self, x: torch.Tensor) -> torch.Tensor:
+        return x.flip(-1)
+
+    def act(self, a: torch.Tensor) -> torch.Tensor:
+        return a.flip(-1)
+
+
+def _mirror_error_after(symmetry: float, threshold: float, updates: int = 30) -> float:
+    """Mean |mu(M s) - M mu(s)| of a policy started asymmetric, after updates with zero
+    rewards and costs, so the symmetry term is the only thing that moves the actor."""
+    torch.manual_seed(0)
+    cfg = AlgoConfig(
+        hidden=(16,),
+        epochs=2,
+        minibatches=2,
+        actor_lr=3e-3,
+        target_kl=10.0,
+        symmetry=symmetry,
+        symmetry_threshold=threshold,
+    )
+    learner = MultiObjectivePPO(cfg, 2, 2, 1, np.ones(1), np.array([1.0]))
+    learner.set_mirror(_SwapMirror())
+    with torch.no_grad():
+        learner.actor.net[-1].bias[:] = torch.tensor([1.0, -1.0])  # an asymmetric start
+    T, N = 4, 64
+    obs = torch.randn(N, 2)
+    for _ in range(updates):
+        ro = Rollout(T, N, 2, 2, 1, 1)
+        for t in range(T):
+            a, logp, v_r, v_c = learner.act(obs)
+            ro.obs[t], ro.actions[t], ro.logp[t] = obs, a, logp
+            ro.v_r[t], ro.v_c[t] = v_r, v_c
+        ro.v_r[T], ro.v_c[T] = learner.values(obs)
+        learner.update(ro)
+    m = _SwapMirror()
+    with torch.no_grad():
+        return float((learner.actor(m.obs(obs)) - m.act(learner.actor(obs))).abs().mean())
+
+
+def test_symmetry_hinge_acts_only_above_its_threshold():
+    off = _mirror_error_after(0.0, 0.0)
+    hinge = _mirror_error_after(10.0, 0.2)
+    squared = _mirror_error_after(10.0, 0.0)
+    assert off > 1.5  # nothing pulls an unconstrained actor toward symmetry
+    assert hinge < 0.3  # the released hinge brings the error down to about its threshold
+    assert squared < hinge  # the squared loss goes on below it
