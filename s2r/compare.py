@@ -593,7 +593,11 @@ def rotations(quat: np.ndarray) -> np.ndarray:
 def euler(quat: np.ndarray, turn_axis: int = 1) -> np.ndarray:
     """(N,3) roll, pitch, yaw, unwrapped over time. turn_axis 1 (a back-flip): intrinsic
     z-x-y (yaw, roll, pitch) so pitch is continuous through a full turn; else z-y-x."""
-    R = rotations(quat)
+    return euler_from_rot(rotations(quat), turn_axis)
+
+
+def euler_from_rot(R: np.ndarray, turn_axis: int = 1) -> np.ndarray:
+    """`euler` of (N,3,3) body-to-world rotation matrices."""
     if turn_axis == 1:
         roll = np.arcsin(np.clip(R[:, 2, 1], -1, 1))
         pitch = np.arctan2(-R[:, 2, 0], R[:, 2, 2])

@@ -112,6 +112,7 @@ def rollout_episodes(
             g for g in env.layout.groups if g != "feet"
         ]
         trace["robot"] = env.robot
+        trace["turn_axis"] = env.task.turn_axis
         trace["dt"] = env.dt
     return metrics, trace
 
@@ -123,10 +124,12 @@ def plot_episode(trace: dict, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from s2r.compare import euler_from_rot
+
     t = np.asarray(trace["t"])
-    rot = np.asarray(trace["rot"])
-    roll = np.arctan2(rot[:, 2, 1], rot[:, 2, 2])
-    pitch = np.arcsin(np.clip(-rot[:, 2, 0], -1, 1))
+    # unwrapped angles, in an order whose turn angle stays continuous through a flip
+    ang = euler_from_rot(np.asarray(trace["rot"]), trace.get("turn_axis", 1))
+    roll, pitch = ang[:, 0], ang[:, 1]
     stage = np.asarray(trace["stage"])
     cont = np.asarray(trace["contacts"], dtype=float)
     fig, ax = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
