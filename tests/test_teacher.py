@@ -463,3 +463,33 @@ def test_symmetry_hinge_acts_only_above_its_threshold():
     assert off > 1.5  # nothing pulls an unconstrained actor toward symmetry
     assert hinge < 0.3  # the released hinge brings the error down to about its threshold
     assert squared < hinge  # the squared loss goes on below it
+
+
+def test_episode_plot_draws_a_full_back_flip_turn_continuously(tmp_path):
+    from s2r.compare import euler_from_rot
+    from s2r.robots import GO1
+    from teacher.evaluate import plot_episode
+
+    n = 50
+    theta = np.linspace(0.0, -2 * np.pi, n)  # one backward turn about body y
+    c, s = np.cos(theta), np.sin(theta)
+    rot = np.zeros((n, 3, 3))
+    rot[:, 0, 0], rot[:, 0, 2], rot[:, 1, 1] = c, s, 1.0
+    rot[:, 2, 0], rot[:, 2, 2] = -s, c
+    ang = euler_from_rot(rot, turn_axis=1)
+    assert np.allclose(ang[:, 1], theta, atol=1e-9)  # pitch never folds at +-pi/2
+    assert np.allclose(ang[:, 0], 0.0, atol=1e-9)  # and no spurious roll
+    trace = {
+        "t": np.arange(n) * 0.02,
+        "rot": rot,
+        "height": np.full(n, 0.3),
+        "stage": np.minimum(np.arange(n) // 10, 4),
+        "contacts": np.zeros((n, 8), dtype=bool),
+        "stages": ["stand", "sit", "jump", "air", "land"],
+        "contact_names": ["foot0", "foot1", "foot2", "foot3", "base", "hip", "thigh", "calf"],
+        "robot": GO1,
+        "turn_axis": 1,
+    }
+    out = tmp_path / "fig3.png"
+    plot_episode(trace, str(out))
+    assert out.stat().st_size > 10_000
