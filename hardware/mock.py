@@ -27,7 +27,10 @@ class MockConfig(SimConfig):
     """SimConfig plus the link and sensor imperfections of the mock."""
 
     latency_ticks: int = 0  # state reaches the host this many ticks late
-    cmd_latency_ticks: int = 0  # commands reach the motors this many ticks late
+    # commands reach the motors this many ticks late: 15 ticks = 30 ms, the Go1's
+    # command-to-motor delay that training always applies (SPEC: 6 physics steps); a flip
+    # policy trained with it fails without it (s2r eval with action_lag 0: 0 of 20)
+    cmd_latency_ticks: int = 15
     packet_loss: float = 0.0  # probability a reading is lost
     q_noise: float = 0.0  # std of joint position noise, rad
     dq_noise: float = 0.0  # rad/s
@@ -70,7 +73,10 @@ class Imperfections:
         self.cmds: deque[JointCommand] = deque()
 
     def command(self, cmd: JointCommand) -> JointCommand | None:
-        """The command that reaches the motors this tick (None: none yet)."""
+        """The command that reaches the motors this tick: the one sent cmd_latency_ticks ago
+        (the first command stands in for the ticks before it, so latency starts with it)."""
+        if not self.cmds:
+            self.cmds.extend(cmd.copy() for _ in range(self.cfg.cmd_latency_ticks))
         self.cmds.append(cmd.copy())
         if len(self.cmds) > self.cfg.cmd_latency_ticks:
             return self.cmds.popleft()

@@ -66,6 +66,18 @@ class SafetyConfig:
     joint_margin: float = 0.1  # rad past the hard limits that trips (STANDING/POLICY)
     power_limit: float = 2000.0  # W of sum |tau_est dq|
     power_ticks: int = 5  # consecutive ticks over the limit tolerated
+    # the task's airborne window (after a flip's trigger, for at most the task's expected
+    # duration) relaxes two limits the flip needs, as in training: position targets may lie
+    # this far past the hard joint limits (the push saturates the PD against the joint stops;
+    # the PD term stays within the torque limit and the measured-joint guard still trips at
+    # airborne_joint_margin), and the power limit rises to airborne_power_limit
+    airborne_target_margin: float = 1.7
+    airborne_power_limit: float = 8000.0
+    # rad past the hard (SDK) limits that trips inside the window: the flip tucks the rear
+    # thighs to ~3.5 rad, past the SDK's 2.966 but inside the range training allows (the
+    # released joint-position cost: thigh <= 4.0; the model's joint range: 4.5), and a
+    # saturated push presses a calf ~0.3 rad into MuJoCo's soft joint stop
+    airborne_joint_margin: float = 1.0
     orientation_limit: float = 1.6  # rad of |roll| or |pitch|
     kp_max: float = 100.0
     kd_max: float = 10.0
@@ -177,7 +189,8 @@ class SafeDriver:
         return True
 
     def suspend_orientation(self, until: float) -> None:
-        """Suspend the orientation guard until perf_counter time `until` (airborne phase)."""
+        """Open the airborne window until perf_counter time `until`: no orientation guard,
+        targets up to airborne_target_margin past the hard limits, the airborne power limit."""
         self.suspend_until = until
 
     # ---------------------------------------------------------------- reading
@@ -209,11 +222,12 @@ class SafeDriver:
         if s.pressed(self.estop_mask):
             self.trip(Fault.ESTOP_BUTTON, f"remote {c.estop_buttons}")
         self.power = float(np.abs(s.tau_est * s.dq).sum())
-        self.power_count = self.power_count + 1 if self.power > c.power_limit else 0
+        limit = c.airborne_power_limit if now < self.suspend_until else c.power_limit
+        self.power_count = self.power_count + 1 if self.power > limit else 0
         if self.power_count > c.power_ticks:
             self.trip(Fault.POWER, f"{self.power:.0f} W for {self.power_count} ticks")
         if self.state in (SafetyState.STANDING, SafetyState.POLICY):
-            m = c.joint_margin
+            m = c.airborne_joint_margin if now < self.suspend_until else c.joint_margin
             bad = (s.q < self.q_lo - m) | (s.q > self.q_hi + m)
             if bad.any():
                 j = int(np.flatnonzero(bad)[0])
@@ -231,7 +245,8 @@ class SafeDriver:
         c.kd = np.clip(c.kd, 0.0, self.cfg.kd_max)
         c.tau_ff = np.clip(c.tau_ff, -self.tau_lim, self.tau_lim)
         on = ~pos_off(c.q)
-        q = np.clip(c.q, self.q_lo, self.q_hi)
+        m = self.cfg.airborne_target_margin if time.perf_counter() < self.suspend_until else 0.0
+        q = np.clip(c.q, self.q_lo - m, self.q_hi + m)
         if self.last is not None:  # Kp |q* - q| alone may not exceed the torque limit
             span = self.tau_lim / np.maximum(c.kp, 1e-9)
             q = np.clip(q, self.last.q - span, self.last.q + span)

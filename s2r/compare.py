@@ -71,7 +71,9 @@ class Physics:
     kd_factor: float = 1.0
     added_mass: float = 0.0  # kg on the base
     motor_offset: float = 0.0  # rad added to every joint encoder reading
-    cmd_latency_ticks: int = 0  # commands reach the motors this many ticks late
+    # commands reach the motors this many ticks late (500 Hz); 15 = the 30 ms delay of the
+    # training model, also the mock robot's default
+    cmd_latency_ticks: int = 15
 
 
 _PHYSICS_KEYS = {f.name for f in fields(Physics)}
@@ -262,7 +264,10 @@ class ReplaySim:
     def command(
         self, q: np.ndarray, dq: np.ndarray, kp: np.ndarray, kd: np.ndarray, tau_ff: np.ndarray
     ) -> None:
-        """The motor command of the next steps (after the physics' command latency)."""
+        """The motor command of the next steps (after the physics' command latency; the
+        first command after a reset stands in for the ticks before it, as in the mock)."""
+        if not self._cmds:
+            self._cmds.extend([(q, dq, kp, kd, tau_ff)] * self.phys.cmd_latency_ticks)
         self._cmds.append((q, dq, kp, kd, tau_ff))
         if len(self._cmds) > self.phys.cmd_latency_ticks:
             self._apply(*self._cmds.popleft())

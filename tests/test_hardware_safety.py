@@ -205,3 +205,33 @@ def test_real_robot_needs_the_flag() -> None:
     with pytest.raises(DriverError, match="i-am-next-to-a-real-robot"):
         SafeDriver(ScriptDriver(real=True), GO1)
     SafeDriver(ScriptDriver(real=True), GO1, allow_real=True)
+
+
+def test_airborne_window_relaxes_target_clamp_power_and_joint_margin_only_inside() -> None:
+    import time
+
+    cfg = SafetyConfig(standup_ticks=10, power_limit=1000.0, airborne_power_limit=5000.0)
+    s, d = make(cfg)
+    to_policy(s)
+    hi = np.asarray(GO1.hard_q_max)
+    past = JointCommand.position(hi + 0.5, 20.0, 0.5)
+    assert (s.send(past).q <= hi + 1e-12).all()  # outside the window: the hard limits
+    s.suspend_orientation(time.perf_counter() + 60.0)
+    cmd = s.send(past)  # inside: up to the airborne margin, still within the torque bound
+    assert np.allclose(cmd.q, np.minimum(hi + 0.5, d.next.q + 33.5 / 20.0))
+    assert (cmd.q > hi).any()
+    now = time.perf_counter()
+    hot = state(tau_est=np.full(12, 10.0), dq=np.full(12, 10.0))  # 1200 W
+    for _ in range(10):
+        d.next = hot
+        s.read(now)
+    assert s.state == SafetyState.POLICY  # under the airborne power limit
+    q = Q0.copy()
+    q[4] = hi[4] + 0.2  # past joint_margin (0.1), within airborne_joint_margin (1.0)
+    d.next = state(q)
+    s.read(now)
+    assert s.state == SafetyState.POLICY
+    for _ in range(6):  # the window closed: the normal power limit trips in 6 ticks
+        d.next = hot
+        s.read(now + 61.0)
+    assert s.faults & Fault.POWER
