@@ -67,7 +67,7 @@ class SafetyConfig:
     power_limit: float = 2000.0  # W of sum |tau_est dq|
     power_ticks: int = 5  # consecutive ticks over the limit tolerated
     # the task's airborne window (after a flip's trigger, for at most the task's expected
-    # duration) relaxes two limits the flip needs, as in training: position targets may lie
+    # duration) relaxes three limits the flip needs, as in training: position targets may lie
     # this far past the hard joint limits (the push saturates the PD against the joint stops;
     # the PD term stays within the torque limit and the measured-joint guard still trips at
     # airborne_joint_margin), and the power limit rises to airborne_power_limit
@@ -190,8 +190,13 @@ class SafeDriver:
 
     def suspend_orientation(self, until: float) -> None:
         """Open the airborne window until perf_counter time `until`: no orientation guard,
-        targets up to airborne_target_margin past the hard limits, the airborne power limit."""
+        targets up to airborne_target_margin past the hard limits, the airborne power limit
+        and joint-limit margin."""
         self.suspend_until = until
+
+    def airborne(self, now: float) -> bool:
+        """Whether perf_counter time `now` is inside the airborne window."""
+        return now < self.suspend_until
 
     # ---------------------------------------------------------------- reading
     def read(self, now: float | None = None) -> RobotState | None:
@@ -222,17 +227,18 @@ class SafeDriver:
         if s.pressed(self.estop_mask):
             self.trip(Fault.ESTOP_BUTTON, f"remote {c.estop_buttons}")
         self.power = float(np.abs(s.tau_est * s.dq).sum())
-        limit = c.airborne_power_limit if now < self.suspend_until else c.power_limit
+        air = self.airborne(now)
+        limit = c.airborne_power_limit if air else c.power_limit
         self.power_count = self.power_count + 1 if self.power > limit else 0
         if self.power_count > c.power_ticks:
             self.trip(Fault.POWER, f"{self.power:.0f} W for {self.power_count} ticks")
         if self.state in (SafetyState.STANDING, SafetyState.POLICY):
-            m = c.airborne_joint_margin if now < self.suspend_until else c.joint_margin
+            m = c.airborne_joint_margin if air else c.joint_margin
             bad = (s.q < self.q_lo - m) | (s.q > self.q_hi + m)
             if bad.any():
                 j = int(np.flatnonzero(bad)[0])
                 self.trip(Fault.JOINT_LIMIT, f"{self.robot.joint_names[j]} at {s.q[j]:.3f} rad")
-        if self.state in ACTIVE and now >= self.suspend_until:
+        if self.state in ACTIVE and not air:
             roll, pitch = roll_pitch(s.quat)
             if max(abs(roll), abs(pitch)) > c.orientation_limit:
                 self.trip(Fault.ORIENTATION, f"roll {roll:.2f} pitch {pitch:.2f}")
@@ -245,7 +251,7 @@ class SafeDriver:
         c.kd = np.clip(c.kd, 0.0, self.cfg.kd_max)
         c.tau_ff = np.clip(c.tau_ff, -self.tau_lim, self.tau_lim)
         on = ~pos_off(c.q)
-        m = self.cfg.airborne_target_margin if time.perf_counter() < self.suspend_until else 0.0
+        m = self.cfg.airborne_target_margin if self.airborne(time.perf_counter()) else 0.0
         q = np.clip(c.q, self.q_lo - m, self.q_hi + m)
         if self.last is not None:  # Kp |q* - q| alone may not exceed the torque limit
             span = self.tau_lim / np.maximum(c.kp, 1e-9)
