@@ -67,10 +67,11 @@ class SafetyConfig:
     power_limit: float = 2000.0  # W of sum |tau_est dq|
     power_ticks: int = 5  # consecutive ticks over the limit tolerated
     # the task's airborne window (after a flip's trigger, for at most the task's expected
-    # duration) relaxes three limits the flip needs, as in training: position targets may lie
-    # this far past the hard joint limits (the push saturates the PD against the joint stops;
-    # the PD term stays within the torque limit and the measured-joint guard still trips at
-    # airborne_joint_margin), and the power limit rises to airborne_power_limit
+    # duration) relaxes the limits the flip needs, as in training: position targets may lie
+    # this far past the hard joint limits and need not keep Kp |q* - q| within the torque
+    # limit (the push saturates the PD against the joint stops; the motors clip the torque),
+    # the measured-joint guard trips at airborne_joint_margin, and the power limit rises to
+    # airborne_power_limit
     airborne_target_margin: float = 1.7
     airborne_power_limit: float = 8000.0
     # rad past the hard (SDK) limits that trips inside the window: the flip tucks the rear
@@ -251,9 +252,14 @@ class SafeDriver:
         c.kd = np.clip(c.kd, 0.0, self.cfg.kd_max)
         c.tau_ff = np.clip(c.tau_ff, -self.tau_lim, self.tau_lim)
         on = ~pos_off(c.q)
-        m = self.cfg.airborne_target_margin if self.airborne(time.perf_counter()) else 0.0
+        air = self.airborne(time.perf_counter())
+        m = self.cfg.airborne_target_margin if air else 0.0
         q = np.clip(c.q, self.q_lo - m, self.q_hi + m)
-        if self.last is not None:  # Kp |q* - q| alone may not exceed the torque limit
+        # Kp |q* - q| alone may not exceed the torque limit, except in the airborne window:
+        # there the motors' own torque limit bounds the push (as training's per-step clip),
+        # while a target pulled in to the bound would let the torque fade within the 20 ms
+        # policy period as the joint closes in on it
+        if self.last is not None and not air:
             span = self.tau_lim / np.maximum(c.kp, 1e-9)
             q = np.clip(q, self.last.q - span, self.last.q + span)
         c.q = np.where(on, q, c.q)

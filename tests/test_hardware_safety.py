@@ -217,9 +217,10 @@ def test_airborne_window_relaxes_target_clamp_power_and_joint_margin_only_inside
     past = JointCommand.position(hi + 0.5, 20.0, 0.5)
     assert (s.send(past).q <= hi + 1e-12).all()  # outside the window: the hard limits
     s.suspend_orientation(time.perf_counter() + 60.0)
-    cmd = s.send(past)  # inside: up to the airborne margin, still within the torque bound
-    assert np.allclose(cmd.q, np.minimum(hi + 0.5, d.next.q + 33.5 / 20.0))
-    assert (cmd.q > hi).any()
+    cmd = s.send(past)  # inside: up to the airborne margin (the motors bound the torque)
+    assert np.allclose(cmd.q, hi + 0.5)
+    far = JointCommand.position(hi + 5.0, 20.0, 0.5)
+    assert np.allclose(s.send(far).q, hi + cfg.airborne_target_margin)  # but no further
     now = time.perf_counter()
     hot = state(tau_est=np.full(12, 10.0), dq=np.full(12, 10.0))  # 1200 W
     for _ in range(10):
