@@ -1,19 +1,31 @@
 #!/usr/bin/env bash
-# The paper's ablation at this machine's scale: CoMOPPO vs PPO vs P3O, same steps, 2 seeds.
-# Two runs at a time on one thread each.
+# The paper's ablation (Fig. 5) at this machine's scale: CoMOPPO, PPO and P3O on the same task,
+# terms, randomization and steps, seeds 0 and 1, all six runs at once on one thread each.
+# Every run uses the shipped back-flip teacher's final settings (exported/go1-backflip-teacher-v5/
+# config.json) from step 0. Resumable: run it again with a larger STEPS and each run continues
+# from its last checkpoint (optimizer, normalizers, RNG, step count).
+#   STEPS=6e6 bash scripts/ablation.sh          # then: python scripts/ablation_table.py ...
 set -u
 export OPENBLAS_NUM_THREADS=1
-STEPS=${STEPS:-1e6}
-# The runs of the committed table were made in session 1; the options below pin the settings
-# of that time where the defaults have changed since (epochs, stage trace, fail value, J_C, clip).
+STEPS=${STEPS:-6e6}
+OUT=${OUT:-runs/ablation-v5}
+SEEDS=${SEEDS:-"0 1"}
+mkdir -p "$OUT"
 run() {  # algo seed
-  out=runs/ablation/$1-s$2
-  s2r train-teacher --task go1-backflip --algo $1 --envs 256 --rollout 24 --steps "$STEPS" --epochs 4 \
-    --stage-trace cut --fail-reward mean --jc-estimate lambda_return --reward-clip 0 \
-    --seed $2 --threads 1 --checkpoint-every 60 --out "$out" > "$out.log" 2>&1
+  dir=$OUT/$1-s$2
+  if [ -f "$dir/checkpoint.pt" ]; then
+    where=(--resume "$dir")
+  else
+    where=(--out "$dir")
+  fi
+  s2r train-teacher --task go1-backflip --algo "$1" --envs 1024 --rollout 24 --steps "$STEPS" \
+    --seed "$2" --randomization wtw --eta 0.2 --symmetry 10 --symmetry-threshold 0.2 \
+    --reward-clip 50 --preference energy=0.1 --preference style=0.1 --start-time-max 5 \
+    --threads 1 --checkpoint-every 300 "${where[@]}" >> "$dir.log" 2>&1
 }
 for algo in comoppo ppo p3o; do
-  run $algo 0 &
-  run $algo 1 &
-  wait
+  for seed in $SEEDS; do
+    run "$algo" "$seed" &
+  done
 done
+wait

@@ -347,7 +347,14 @@ def eval_cmd(
     help="LABEL=DIR of a training run; repeat a label for seeds (e.g. comoppo=runs/a).",
 )
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="PNG to write.")
-def plot_training_cmd(runs, out) -> None:
+@click.option(
+    "--max-steps",
+    type=float,
+    default=None,
+    help="Cut every curve at this many env steps (e.g. a longer reference run beside shorter "
+    "ones); default: each label's shortest run.",
+)
+def plot_training_cmd(runs, out, max_steps) -> None:
     """Stage fractions and success over training (the paper's Fig. 5), mean and spread."""
     from teacher.plots import plot_training
 
@@ -357,4 +364,4 @@ def plot_training_cmd(runs, out) -> None:
             raise click.BadParameter(f"{spec!r}: expected LABEL=DIR", param_hint="--run")
         label, path = spec.split("=", 1)
         groups.setdefault(label, []).append(path)
-    click.echo(json.dumps(plot_training(groups, out), indent=1))
+    click.echo(json.dumps(plot_training(groups, out, max_steps=max_steps), indent=1))

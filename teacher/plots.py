@@ -36,8 +36,13 @@ def _smooth(v: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
-def plot_training(groups: dict[str, list[str]], out: str, points: int = 100) -> dict:
-    """One column per stage plus success; a line per group (mean over seeds, band = min-max)."""
+def plot_training(
+    groups: dict[str, list[str]], out: str, points: int = 100, max_steps: float | None = None
+) -> dict:
+    """One column per stage plus success; a line per group (mean over seeds, band = min-max).
+
+    `max_steps` cuts every curve there (e.g. a longer reference run beside shorter ones).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -51,6 +56,8 @@ def plot_training(groups: dict[str, list[str]], out: str, points: int = 100) -> 
     summary: dict[str, dict] = {}
     for g, runs in curves.items():
         end = min(r["step"][-1] for r in runs)
+        if max_steps is not None:
+            end = min(end, max_steps)
         grid = np.linspace(0, end, points)
         summary[g] = {"seeds": len(runs), "steps": float(end)}
         for ax, k, title in zip(axes, keys, titles, strict=True):
