@@ -252,6 +252,18 @@ def train_teacher_cmd(
     if reset_reward_norm and resume_dir is None:
         raise click.UsageError("--reset-reward-norm needs --resume")
     env_overrides = {} if start_time_max is None else {"start_time_max": start_time_max}
+    ctx = click.get_current_context()
+    explicit = {  # options typed on the command line, not defaults
+        n
+        for n in ("task", "algo", "envs", "seed", "threads")
+        if ctx.get_parameter_source(n) == click.core.ParameterSource.COMMANDLINE
+    }
+    # what a run is: with --resume, given ones must match the checkpoint's (else a clear error)
+    resume_expect = {
+        flag: value
+        for flag, value in (("task", task), ("algo", algo), ("envs", envs), ("seed", seed))
+        if flag in explicit
+    }
     if joint_damping is not None:
         env_overrides["joint_damping"] = _parse_damping(joint_damping)
     if contact is not None:
@@ -272,7 +284,12 @@ def train_teacher_cmd(
             torch_threads=threads,
             stop_after_s=stop_after,
             resume_overrides=overrides,
-            resume_env_overrides=env_overrides,
+            # --threads given with --resume sets the resumed run's MuJoCo threads too
+            resume_env_overrides={
+                **env_overrides,
+                **({"nthread": threads} if "threads" in explicit else {}),
+            },
+            resume_expect=resume_expect,
             reset_reward_norm=reset_reward_norm,
             resume_randomization=rand if randomization is not None else None,
         )

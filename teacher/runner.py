@@ -190,16 +190,30 @@ def train_teacher(
     reset_reward_norm: bool = False,
     resume_env_overrides: dict | None = None,
     resume_randomization: RandomizationConfig | None = None,
+    resume_expect: dict | None = None,
 ) -> dict:
     """Train a teacher into `out`; with resume=True continue from out/checkpoint.pt
     (reset_reward_norm: forget the resumed reward statistics; resume_randomization: replace
-    the run's randomization)."""
+    the run's randomization; resume_expect: CLI flag -> value that must match the run's task,
+    algo, envs or seed)."""
     torch.set_num_threads(torch_threads)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     state = None
     if resume:
         state = load_checkpoint(out / "checkpoint.pt", kind="teacher")
+        have = {
+            "task": state["env"]["task"],
+            "algo": state["algo_cfg"]["algo"],
+            "envs": state["env"]["num_envs"],
+            "seed": state["env"]["seed"],
+        }
+        for flag, want in (resume_expect or {}).items():
+            if have[flag] != want:
+                raise TrainConfigError(
+                    f"{out}/checkpoint.pt is a run with --{flag} {have[flag]}, not {want}: "
+                    "--resume continues a run as it was (start a new --out for another)"
+                )
         env_cfg = EnvConfig.from_saved(state["env"], **(resume_env_overrides or {}))
         algo_cfg = AlgoConfig(
             **{

@@ -493,3 +493,27 @@ def test_episode_plot_draws_a_full_back_flip_turn_continuously(tmp_path):
     out = tmp_path / "fig3.png"
     plot_episode(trace, str(out))
     assert out.stat().st_size > 10_000
+
+
+def test_resume_refuses_a_different_task_algo_envs_or_seed(tmp_path):
+    from click.testing import CliRunner
+
+    from s2r.cli import main
+
+    out = str(tmp_path / "run")
+    base = ["train-teacher", "--rollout", "8", "--threads", "1", "--randomization", "off"]
+    r = CliRunner().invoke(main, [*base, "--envs", "8", "--steps", "64", "--out", out])
+    assert r.exit_code == 0, r.output
+    for flag, value in (
+        ("--task", "h1-backflip"),
+        ("--algo", "ppo"),
+        ("--envs", "16"),
+        ("--seed", "3"),
+    ):
+        r = CliRunner().invoke(main, [*base, flag, value, "--steps", "128", "--resume", out])
+        assert r.exit_code == 2, (flag, r.output)
+        assert f"is a run with {flag} " in r.output and "not " + value in r.output
+    # the same values, or none, resume
+    r = CliRunner().invoke(main, [*base, "--envs", "8", "--steps", "128", "--resume", out])
+    assert r.exit_code == 0, r.output
+    assert load_checkpoint(tmp_path / "run" / "checkpoint.pt")["step"] == 128
