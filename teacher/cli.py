@@ -71,6 +71,14 @@ def _parse_preferences(items: tuple[str, ...]) -> dict[str, float]:
     "step count); --out defaults to DIR.",
 )
 @click.option(
+    "--init-from",
+    type=click.Path(),
+    default=None,
+    help="Branch a new run (--out) from another run's checkpoint: its networks, normalizers, "
+    "optimizers, physics and step counter, with this command's --algo, --seed and the "
+    "options given (e.g. PPO and P3O from the same CoMOPPO policy).",
+)
+@click.option(
     "--randomization",
     default=None,
     help="Preset (wtw, off, wide) or JSON file (default wtw; with --resume it replaces the "
@@ -194,6 +202,7 @@ def train_teacher_cmd(
     seed,
     out,
     resume_dir,
+    init_from,
     randomization,
     released_hparams,
     stage_credit,
@@ -226,6 +235,8 @@ def train_teacher_cmd(
 
     if out is None and resume_dir is None:
         raise click.UsageError("give --out DIR for a new run or --resume DIR")
+    if init_from is not None and (resume_dir is not None or out is None):
+        raise click.UsageError("--init-from starts a new run: give --out DIR, not --resume")
 
     try:
         rand = load_randomization(randomization or "wtw")
@@ -288,8 +299,10 @@ def train_teacher_cmd(
             resume_env_overrides={
                 **env_overrides,
                 **({"nthread": threads} if "threads" in explicit else {}),
+                **({"num_envs": envs} if init_from and "envs" in explicit else {}),
             },
             resume_expect=resume_expect,
+            init_from=init_from,
             reset_reward_norm=reset_reward_norm,
             resume_randomization=rand if randomization is not None else None,
         )

@@ -191,15 +191,45 @@ def train_teacher(
     resume_env_overrides: dict | None = None,
     resume_randomization: RandomizationConfig | None = None,
     resume_expect: dict | None = None,
+    init_from: str | Path | None = None,
 ) -> dict:
     """Train a teacher into `out`; with resume=True continue from out/checkpoint.pt
     (reset_reward_norm: forget the resumed reward statistics; resume_randomization: replace
     the run's randomization; resume_expect: CLI flag -> value that must match the run's task,
-    algo, envs or seed)."""
+    algo, envs or seed).
+
+    init_from: branch a new run in `out` from another run's checkpoint: its networks,
+    normalizers, optimizers, env physics and step counter, with `algo_cfg.algo`, `env_cfg.seed`
+    and the given overrides (resume_overrides, resume_env_overrides, resume_randomization)
+    instead of the checkpoint's, fresh RNGs and a new train.csv."""
     torch.set_num_threads(torch_threads)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     state = None
+    if init_from is not None:
+        if resume:
+            raise TrainConfigError("give either resume or init_from, not both")
+        if (out / "checkpoint.pt").exists():
+            raise TrainConfigError(f"{out} already holds a run; resume it or choose a new out")
+        base = load_checkpoint(init_from, kind="teacher")
+        if base["env"]["task"] != env_cfg.task:
+            raise TrainConfigError(
+                f"{init_from} is a {base['env']['task']} run, not {env_cfg.task}"
+            )
+        env_cfg = EnvConfig.from_saved(
+            {**base["env"], "seed": env_cfg.seed, "nthread": env_cfg.nthread},
+            **(resume_env_overrides or {}),
+        )
+        algo_cfg = AlgoConfig(
+            **{
+                "stage_trace": "cut",
+                **base["algo_cfg"],
+                "hidden": tuple(base["algo_cfg"]["hidden"]),
+                **(resume_overrides or {}),
+                "algo": algo_cfg.algo,
+            }
+        )
+        rand = resume_randomization or RandomizationConfig.from_dict(base["randomization"])
     if resume:
         state = load_checkpoint(out / "checkpoint.pt", kind="teacher")
         have = {
@@ -254,6 +284,11 @@ def train_teacher(
         env.rng.bit_generator.state = state["env_rng"]
     else:
         torch.manual_seed(env_cfg.seed)
+    if init_from is not None:  # the branch point's learner and step counter, fresh RNGs
+        learner.load_state_dict(base["learner"])
+        if reset_reward_norm:
+            learner.rew_norm.reset()
+        step, update = base["step"], base["update"]
     meta = {
         "task": task.name,
         "robot": task.robot,
@@ -267,6 +302,7 @@ def train_teacher(
         "thresholds": thr.tolist(),
         "preferences": pref.tolist(),
         "ppo_cost_weights": learner.ppo_cost_w.tolist(),
+        "init_from": None if init_from is None else {"checkpoint": str(init_from), "step": step},
         "obs_layout": env.obs_layout("teacher"),
     }
     atomic_write_bytes(out / "config.json", json.dumps(meta, indent=1).encode())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -517,3 +518,34 @@ def test_resume_refuses_a_different_task_algo_envs_or_seed(tmp_path):
     r = CliRunner().invoke(main, [*base, "--envs", "8", "--steps", "128", "--resume", out])
     assert r.exit_code == 0, r.output
     assert load_checkpoint(tmp_path / "run" / "checkpoint.pt")["step"] == 128
+
+
+def test_init_from_branches_a_new_run_with_another_algo_and_seed(tmp_path):
+    from click.testing import CliRunner
+
+    from s2r.cli import main
+
+    base_dir, branch = str(tmp_path / "base"), tmp_path / "branch"
+    args = ["train-teacher", "--rollout", "8", "--threads", "1", "--randomization", "off"]
+    r = CliRunner().invoke(main, [*args, "--envs", "8", "--steps", "128", "--out", base_dir])
+    assert r.exit_code == 0, r.output
+    base = load_checkpoint(tmp_path / "base" / "checkpoint.pt")
+    r = CliRunner().invoke(
+        main,
+        [*args, "--init-from", base_dir + "/checkpoint.pt", "--algo", "p3o", "--seed", "5"]
+        + ["--symmetry", "10", "--steps", "192", "--out", str(branch)],
+    )
+    assert r.exit_code == 0, r.output
+    ck = load_checkpoint(branch / "checkpoint.pt")
+    assert ck["algo_cfg"]["algo"] == "p3o" and ck["algo_cfg"]["symmetry"] == 10
+    assert ck["env"]["seed"] == 5 and ck["env"]["num_envs"] == 8
+    assert ck["step"] == 192 and ck["update"] == base["update"] + 1
+    # the branch's curve starts after the branch point; the base run is untouched
+    assert _steps(branch / "train.csv") == [192]
+    assert json.loads((branch / "config.json").read_text())["init_from"]["step"] == 128
+    assert load_checkpoint(tmp_path / "base" / "checkpoint.pt")["step"] == 128
+    # a second branch into the same directory is refused
+    r = CliRunner().invoke(
+        main, [*args, "--init-from", base_dir, "--steps", "256", "--out", str(branch)]
+    )
+    assert r.exit_code == 2 and "already holds a run" in r.output
