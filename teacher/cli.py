@@ -384,7 +384,13 @@ def eval_cmd(
     help="Cut every curve at this many env steps (e.g. a longer reference run beside shorter "
     "ones); default: each label's shortest run.",
 )
-def plot_training_cmd(runs, out, max_steps) -> None:
+@click.option(
+    "--min-steps",
+    type=float,
+    default=None,
+    help="Start every curve at this many env steps (default: where each label's runs start).",
+)
+def plot_training_cmd(runs, out, max_steps, min_steps) -> None:
     """Stage fractions and success over training (the paper's Fig. 5), mean and spread."""
     from teacher.plots import plot_training
 
@@ -394,4 +400,5 @@ def plot_training_cmd(runs, out, max_steps) -> None:
             raise click.BadParameter(f"{spec!r}: expected LABEL=DIR", param_hint="--run")
         label, path = spec.split("=", 1)
         groups.setdefault(label, []).append(path)
-    click.echo(json.dumps(plot_training(groups, out, max_steps=max_steps), indent=1))
+    summary = plot_training(groups, out, max_steps=max_steps, min_steps=min_steps)
+    click.echo(json.dumps(summary, indent=1))

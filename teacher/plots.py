@@ -37,11 +37,16 @@ def _smooth(v: np.ndarray, k: int) -> np.ndarray:
 
 
 def plot_training(
-    groups: dict[str, list[str]], out: str, points: int = 100, max_steps: float | None = None
+    groups: dict[str, list[str]],
+    out: str,
+    points: int = 100,
+    max_steps: float | None = None,
+    min_steps: float | None = None,
 ) -> dict:
     """One column per stage plus success; a line per group (mean over seeds, band = min-max).
 
-    `max_steps` cuts every curve there (e.g. a longer reference run beside shorter ones).
+    A group spans the steps all its runs logged (branched runs start late); `max_steps` and
+    `min_steps` cut every curve (e.g. a longer reference run beside shorter branches).
     """
     import matplotlib
 
@@ -58,8 +63,9 @@ def plot_training(
         end = min(r["step"][-1] for r in runs)
         if max_steps is not None:
             end = min(end, max_steps)
-        grid = np.linspace(0, end, points)
-        summary[g] = {"seeds": len(runs), "steps": float(end)}
+        start = max([r["step"][0] for r in runs] + [min_steps or 0.0])
+        grid = np.linspace(start, end, points)
+        summary[g] = {"seeds": len(runs), "steps": float(end), "from_step": float(start)}
         for ax, k, title in zip(axes, keys, titles, strict=True):
             ys = np.stack([np.interp(grid, r["step"], _ffill(r[k])) for r in runs])
             m = ys.mean(0)

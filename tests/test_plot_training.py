@@ -40,3 +40,8 @@ def test_mean_over_seeds_and_max_steps(tmp_path):
     s = plot_training({"a": a, "b": b}, str(out), max_steps=4e6)
     assert s["a"]["steps"] == 4e6 and s["b"]["steps"] == 4e6
     assert s["a"]["success rate"] == pytest.approx(0.5 * (0.0 + 0.1 + 0.2 + 0.3 + 0.4) / 5)
+    assert s["a"]["from_step"] == 0
+    # a branch that starts late spans its own steps; min_steps starts every curve later
+    c = [_run(tmp_path, "c0", steps[7:], 1.0)]
+    s = plot_training({"a": a, "c": c}, str(out), min_steps=2e6)
+    assert s["a"]["from_step"] == 2e6 and s["c"]["from_step"] == 7e6
