@@ -85,7 +85,8 @@ def plot_training(
 
 def _ffill(v: np.ndarray) -> np.ndarray:
     out = v.copy()
-    last = 0.0
+    valid = v[~np.isnan(v)]
+    last = float(valid[0]) if len(valid) else 0.0  # leading gaps (no episode ended yet)
     for i in range(len(out)):
         if np.isnan(out[i]):
             out[i] = last
