@@ -174,6 +174,22 @@ def _fmt(v) -> str:
     return f"{v:.6g}" if isinstance(v, float) else str(v)
 
 
+def _settings_from(
+    saved: dict, env_overrides: dict, algo_overrides: dict, rand: RandomizationConfig | None
+) -> tuple[EnvConfig, AlgoConfig, RandomizationConfig]:
+    """A checkpoint's env, algorithm and randomization settings, with the given ones on top."""
+    env_cfg = EnvConfig.from_saved(saved["env"], **env_overrides)
+    algo_cfg = AlgoConfig(
+        **{
+            "stage_trace": "cut",  # runs from before the option had the cut trace
+            **saved["algo_cfg"],
+            "hidden": tuple(saved["algo_cfg"]["hidden"]),
+            **algo_overrides,
+        }
+    )
+    return env_cfg, algo_cfg, rand or RandomizationConfig.from_dict(saved["randomization"])
+
+
 def train_teacher(
     out: str | os.PathLike,
     env_cfg: EnvConfig,
@@ -205,7 +221,7 @@ def train_teacher(
     torch.set_num_threads(torch_threads)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    state = None
+    state = base = None
     if init_from is not None:
         if resume:
             raise TrainConfigError("give either resume or init_from, not both")
@@ -216,20 +232,12 @@ def train_teacher(
             raise TrainConfigError(
                 f"{init_from} is a {base['env']['task']} run, not {env_cfg.task}"
             )
-        env_cfg = EnvConfig.from_saved(
-            {**base["env"], "seed": env_cfg.seed, "nthread": env_cfg.nthread},
-            **(resume_env_overrides or {}),
+        env_cfg, algo_cfg, rand = _settings_from(
+            base,
+            {"seed": env_cfg.seed, "nthread": env_cfg.nthread, **(resume_env_overrides or {})},
+            {**(resume_overrides or {}), "algo": algo_cfg.algo},
+            resume_randomization,
         )
-        algo_cfg = AlgoConfig(
-            **{
-                "stage_trace": "cut",
-                **base["algo_cfg"],
-                "hidden": tuple(base["algo_cfg"]["hidden"]),
-                **(resume_overrides or {}),
-                "algo": algo_cfg.algo,
-            }
-        )
-        rand = resume_randomization or RandomizationConfig.from_dict(base["randomization"])
     if resume:
         state = load_checkpoint(out / "checkpoint.pt", kind="teacher")
         have = {
@@ -244,16 +252,9 @@ def train_teacher(
                     f"{out}/checkpoint.pt is a run with --{flag} {have[flag]}, not {want}: "
                     "--resume continues a run as it was (start a new --out for another)"
                 )
-        env_cfg = EnvConfig.from_saved(state["env"], **(resume_env_overrides or {}))
-        algo_cfg = AlgoConfig(
-            **{
-                "stage_trace": "cut",  # runs from before the option had the cut trace
-                **state["algo_cfg"],
-                "hidden": tuple(state["algo_cfg"]["hidden"]),
-                **(resume_overrides or {}),
-            }
+        env_cfg, algo_cfg, rand = _settings_from(
+            state, resume_env_overrides or {}, resume_overrides or {}, resume_randomization
         )
-        rand = resume_randomization or RandomizationConfig.from_dict(state["randomization"])
         total_steps = max(total_steps, state["step"])
     env = StageEnv(env_cfg, rand)
     task = env.task
@@ -275,20 +276,17 @@ def train_teacher(
             raise TrainConfigError(f"the symmetry loss is defined for the Go1, not {task.robot}")
         learner.set_mirror(Mirror(env.obs_layout("teacher"), env.J))
     step, update = 0, 0
-    if state is not None:
-        learner.load_state_dict(state["learner"])
+    start = state if state is not None else base  # a resumed run or a branch point
+    if start is not None:
+        learner.load_state_dict(start["learner"])
         if reset_reward_norm:
             learner.rew_norm.reset()
-        step, update = state["step"], state["update"]
+        step, update = start["step"], start["update"]
+    if state is not None:  # a resumed run goes on with its RNG streams; a branch is seeded
         torch.set_rng_state(state["torch_rng"])
         env.rng.bit_generator.state = state["env_rng"]
     else:
         torch.manual_seed(env_cfg.seed)
-    if init_from is not None:  # the branch point's learner and step counter, fresh RNGs
-        learner.load_state_dict(base["learner"])
-        if reset_reward_norm:
-            learner.rew_norm.reset()
-        step, update = base["step"], base["update"]
     meta = {
         "task": task.name,
         "robot": task.robot,
